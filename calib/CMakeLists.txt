@@ -1,0 +1,13 @@
+# calib: camera models behind one interface, and calibration file I/O.
+add_library(excaview_calib
+  camera_model.cc
+  calib_io.cc
+  kannala_brandt_model.cc
+  ocam_model.cc
+  pinhole_model.cc
+  rigid.cc
+)
+target_include_directories(excaview_calib PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(excaview_calib
+  PUBLIC Eigen3::Eigen absl::status absl::statusor
+  PRIVATE excaview_warnings absl::strings absl::str_format ${OpenCV_LIBS})

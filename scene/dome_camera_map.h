@@ -1,0 +1,51 @@
+// What each camera can see of the dome when nothing moves: computed once per rig.
+//
+// In the upper frame the dome and the cameras are fixed, so whether a camera images a dome
+// vertex (inside its field of view and image), and whether the parts of the machine that never
+// move relative to the cameras (the upper structure itself) hide it, never changes. Per frame
+// the occlusion pass only asks about the moving links, and only for the vertices this map
+// lists for a camera, sorted into direction bins for culling.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "scene/dome.h"
+#include "scene/embree_device.h"
+#include "scene/rig.h"
+
+namespace excaview::scene {
+
+using CameraMask = std::uint8_t;  // bit c: camera c
+
+// Direction bins around one camera: polar angle from the upper frame's +z and azimuth, on a
+// regular grid. Vertices of a bin are stored contiguously with their unit direction and distance.
+struct CameraDirectionBins {
+  static constexpr int kPolarBins = 90;
+  static constexpr int kAzimuthBins = 180;
+  std::vector<std::uint32_t> bin_start;   // kPolarBins * kAzimuthBins + 1 offsets
+  std::vector<std::uint32_t> vertex;      // dome vertex id
+  std::vector<Eigen::Vector3f> direction; // unit, camera centre -> vertex, upper frame
+  std::vector<float> distance;            // camera centre -> vertex
+
+  static int PolarBin(float polar_rad);
+  static int AzimuthBin(float azimuth_rad);
+};
+
+struct DomeCameraMap {
+  std::vector<CameraMask> fov_mask;     // per vertex: camera images it (conventional mode)
+  std::vector<CameraMask> static_mask;  // fov_mask minus what the fixed links hide
+  std::vector<Eigen::Vector3f> camera_centers;  // upper frame
+  std::vector<CameraDirectionBins> bins;        // per camera, vertices of static_mask only
+
+  // `static_occluders`: the links fixed in upper, as a committed scene in the upper frame (may
+  // be null). Rays start `camera_clearance_m` from the camera so that a camera bolted onto the
+  // body does not hit its own mount.
+  static DomeCameraMap Build(const DomeMesh& dome, const std::vector<RigCamera>& cameras,
+                             RTCScene static_occluders, float camera_clearance_m = 0.05f);
+};
+
+}  // namespace excaview::scene

@@ -1,0 +1,208 @@
+#include "scene/occlusion_pass.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <tbb/parallel_for.h>
+
+namespace excaview::scene {
+namespace {
+
+using Bins = CameraDirectionBins;
+
+struct Cone {
+  Eigen::Vector3f axis;  // unit
+  float cos_half_angle;
+  float near_distance;   // distance from the camera to the sphere's near side
+  bool contains_camera;
+};
+
+// Marks the direction bins a cone can touch (polar range, then azimuth half-width
+// asin(sin(a) / sin(polar)); a cone over a pole takes every azimuth).
+void MarkBins(const Cone& cone, float half_angle, std::vector<std::uint8_t>* flags) {
+  if (cone.contains_camera) {
+    std::fill(flags->begin(), flags->end(), 1);
+    return;
+  }
+  const float polar = std::acos(std::clamp(cone.axis.z(), -1.0f, 1.0f));
+  const float azimuth = std::atan2(cone.axis.y(), cone.axis.x());
+  // Half a bin of slack on each side: bins are indexed by truncation.
+  const float pad = static_cast<float>(M_PI) / Bins::kPolarBins;
+  const float p0 = polar - half_angle - pad;
+  const float p1 = polar + half_angle + pad;
+  const int b0 = Bins::PolarBin(std::max(p0, 0.0f));
+  const int b1 = Bins::PolarBin(std::min(p1, static_cast<float>(M_PI)));
+  bool all_azimuths = p0 <= 0.0f || p1 >= static_cast<float>(M_PI);
+  float dphi = 0.0f;
+  if (!all_azimuths) {
+    const float s = std::sin(half_angle) / std::min(std::sin(std::max(p0, 0.0f)), std::sin(std::min(p1, static_cast<float>(M_PI))));
+    if (s >= 1.0f) all_azimuths = true; else dphi = std::asin(s) + 2.0f * static_cast<float>(M_PI) / Bins::kAzimuthBins;
+  }
+  for (int pb = b0; pb <= b1; ++pb) {
+    std::uint8_t* row = flags->data() + pb * Bins::kAzimuthBins;
+    if (all_azimuths) {
+      std::fill(row, row + Bins::kAzimuthBins, 1);
+      continue;
+    }
+    const int a0 = static_cast<int>(std::floor((azimuth - dphi + static_cast<float>(M_PI)) *
+                                               (Bins::kAzimuthBins / (2.0f * static_cast<float>(M_PI)))));
+    const int a1 = static_cast<int>(std::floor((azimuth + dphi + static_cast<float>(M_PI)) *
+                                               (Bins::kAzimuthBins / (2.0f * static_cast<float>(M_PI)))));
+    for (int a = a0; a <= a1; ++a) row[((a % Bins::kAzimuthBins) + Bins::kAzimuthBins) % Bins::kAzimuthBins] = 1;
+  }
+}
+
+// Casts the queued rays as one packet of up to 16 and appends the blocked vertices.
+struct PacketCaster {
+  RTCScene scene;
+  RTCIntersectContext context;
+  RTCRay16 packet;
+  int valid[16];
+  std::uint32_t vertex[16];
+  int size = 0;
+  std::vector<std::uint32_t>* blocked;
+  std::uint64_t cast = 0;
+
+  void Add(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir, float tfar, std::uint32_t v) {
+    packet.org_x[size] = origin.x();
+    packet.org_y[size] = origin.y();
+    packet.org_z[size] = origin.z();
+    packet.dir_x[size] = dir.x();
+    packet.dir_y[size] = dir.y();
+    packet.dir_z[size] = dir.z();
+    packet.tnear[size] = 0.0f;
+    packet.tfar[size] = tfar;
+    packet.time[size] = 0.0f;
+    packet.mask[size] = 0xFFFFFFFF;
+    packet.id[size] = 0;
+    packet.flags[size] = 0;
+    vertex[size] = v;
+    ++size;
+    if (size == 16) Flush();
+  }
+  void Flush() {
+    if (size == 0) return;
+    for (int i = 0; i < 16; ++i) valid[i] = i < size ? -1 : 0;
+    rtcOccluded16(valid, scene, &context, &packet);
+    for (int i = 0; i < size; ++i) {
+      if (packet.tfar[i] < 0.0f) blocked->push_back(vertex[i]);
+    }
+    cast += size;
+    size = 0;
+  }
+};
+
+}  // namespace
+
+std::vector<BoundingSphere> PosedOccluderSpheres(const MachineScenes& scenes,
+                                                 const std::vector<Eigen::Isometry3d>& upper_from_links) {
+  std::vector<BoundingSphere> out;
+  for (int link : scenes.InstanceLinks(MachineScenes::Representation::kOccluder, /*moving_only=*/true)) {
+    const Eigen::Isometry3f upper_from_link = upper_from_links[link].cast<float>();
+    for (const BoundingSphere& s : scenes.links()[link].occluder_spheres) {
+      out.push_back({upper_from_link * s.center, s.radius});
+    }
+  }
+  return out;
+}
+
+OcclusionStats RunOcclusionPass(const DomeCameraMap& map, RTCScene occluders,
+                                const std::vector<BoundingSphere>& spheres,
+                                std::vector<CameraMask>* mask) {
+  const size_t num_cameras = map.bins.size();
+  *mask = map.static_mask;
+  OcclusionStats stats;
+  std::vector<std::vector<std::uint32_t>> blocked(num_cameras);
+  std::vector<std::uint64_t> cast(num_cameras, 0);
+
+  tbb::parallel_for(size_t{0}, num_cameras, [&](size_t c) {
+    const Bins& bins = map.bins[c];
+    const Eigen::Vector3f center = map.camera_centers[c];
+    std::vector<Cone> cones;
+    std::vector<std::uint8_t> flags(Bins::kPolarBins * Bins::kAzimuthBins, 0);
+    for (const BoundingSphere& s : spheres) {
+      const Eigen::Vector3f d = s.center - center;
+      const float dist = d.norm();
+      Cone cone;
+      cone.contains_camera = dist <= s.radius;
+      const float half_angle = cone.contains_camera ? static_cast<float>(M_PI) : std::asin(s.radius / dist);
+      cone.axis = cone.contains_camera ? Eigen::Vector3f::UnitZ() : Eigen::Vector3f(d / dist);
+      cone.cos_half_angle = std::cos(half_angle);
+      cone.near_distance = dist - s.radius;
+      cones.push_back(cone);
+      MarkBins(cone, half_angle, &flags);
+    }
+
+    PacketCaster caster;
+    caster.scene = occluders;
+    rtcInitIntersectContext(&caster.context);
+    caster.blocked = &blocked[c];
+    for (size_t b = 0; b < flags.size(); ++b) {
+      if (!flags[b]) continue;
+      for (std::uint32_t i = bins.bin_start[b]; i < bins.bin_start[b + 1]; ++i) {
+        const Eigen::Vector3f& dir = bins.direction[i];
+        const float dist = bins.distance[i];
+        bool candidate = false;
+        for (const Cone& cone : cones) {
+          if (cone.contains_camera ||
+              (dist > cone.near_distance && dir.dot(cone.axis) >= cone.cos_half_angle)) {
+            candidate = true;
+            break;
+          }
+        }
+        if (candidate) caster.Add(center, dir, dist * (1.0f - 1e-4f), bins.vertex[i]);
+      }
+    }
+    caster.Flush();
+    cast[c] = caster.cast;
+  });
+
+  for (size_t c = 0; c < num_cameras; ++c) {
+    const CameraMask clear = static_cast<CameraMask>(~(1u << c));
+    for (std::uint32_t v : blocked[c]) (*mask)[v] &= clear;
+    stats.candidate_vertices += map.bins[c].vertex.size();
+    stats.rays_cast += cast[c];
+    stats.rays_blocked += blocked[c].size();
+  }
+  return stats;
+}
+
+void RunBruteForceOcclusion(const DomeMesh& dome, const DomeCameraMap& map,
+                            const std::vector<Eigen::Vector3f>& triangles,
+                            std::vector<CameraMask>* mask) {
+  *mask = map.static_mask;
+  const size_t n = dome.num_vertices();
+  for (size_t c = 0; c < map.camera_centers.size(); ++c) {
+    const CameraMask bit = static_cast<CameraMask>(1u << c);
+    const Eigen::Vector3f origin = map.camera_centers[c];
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1024), [&](const tbb::blocked_range<size_t>& r) {
+      for (size_t v = r.begin(); v != r.end(); ++v) {
+        if (!((*mask)[v] & bit)) continue;
+        // In camera-centred coordinates the ray runs from 0 to p.
+        const Eigen::Vector3f p = dome.positions[v] - origin;
+        for (size_t t = 0; t + 2 < triangles.size(); t += 3) {
+          const Eigen::Vector3f a = triangles[t] - origin;
+          const Eigen::Vector3f b = triangles[t + 1] - origin;
+          const Eigen::Vector3f cc = triangles[t + 2] - origin;
+          const Eigen::Vector3f normal = (b - a).cross(cc - a);
+          // Eq. 7: q = s p with s = (-a.n) / ((-a.n) + (p - a).n) = (a.n) / (p.n).
+          const float denom = p.dot(normal);
+          if (denom == 0.0f) continue;
+          const float s = a.dot(normal) / denom;
+          if (s <= 0.0f || s >= 1.0f) continue;  // the plane is not between camera and vertex
+          const Eigen::Vector3f q = s * p;
+          // Eq. 8-10: q is inside when the three edge tests share one sign.
+          const float e0 = (b - a).cross(q - a).dot(normal);
+          const float e1 = (cc - b).cross(q - b).dot(normal);
+          const float e2 = (a - cc).cross(q - cc).dot(normal);
+          if ((e0 >= 0 && e1 >= 0 && e2 >= 0) || (e0 <= 0 && e1 <= 0 && e2 <= 0)) {
+            (*mask)[v] &= static_cast<CameraMask>(~bit);
+            break;
+          }
+        }
+      }
+    });
+  }
+}
+
+}  // namespace excaview::scene

@@ -1,0 +1,231 @@
+#include "scene/renderer.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include <tbb/parallel_for.h>
+
+#include "absl/strings/str_cat.h"
+
+namespace excaview::scene {
+namespace {
+
+RTCRayHit MakeRayHit(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir) {
+  RTCRayHit rh;
+  rh.ray.org_x = origin.x();
+  rh.ray.org_y = origin.y();
+  rh.ray.org_z = origin.z();
+  rh.ray.dir_x = dir.x();
+  rh.ray.dir_y = dir.y();
+  rh.ray.dir_z = dir.z();
+  rh.ray.tnear = 0.0f;
+  rh.ray.tfar = std::numeric_limits<float>::infinity();
+  rh.ray.time = 0.0f;
+  rh.ray.mask = 0xFFFFFFFF;
+  rh.ray.id = 0;
+  rh.ray.flags = 0;
+  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+  return rh;
+}
+
+}  // namespace
+
+Eigen::Vector3f SampleBilinear(const cv::Mat& rgb, float u, float v) {
+  const float x = u - 0.5f;
+  const float y = v - 0.5f;
+  const int x0 = std::clamp(static_cast<int>(std::floor(x)), 0, rgb.cols - 1);
+  const int y0 = std::clamp(static_cast<int>(std::floor(y)), 0, rgb.rows - 1);
+  const int x1 = std::min(x0 + 1, rgb.cols - 1);
+  const int y1 = std::min(y0 + 1, rgb.rows - 1);
+  const float fx = std::clamp(x - static_cast<float>(x0), 0.0f, 1.0f);
+  const float fy = std::clamp(y - static_cast<float>(y0), 0.0f, 1.0f);
+  const std::uint8_t* r0 = rgb.ptr<std::uint8_t>(y0);
+  const std::uint8_t* r1 = rgb.ptr<std::uint8_t>(y1);
+  Eigen::Vector3f out;
+  for (int ch = 0; ch < 3; ++ch) {
+    const float a = r0[3 * x0 + ch] + fx * (r0[3 * x1 + ch] - r0[3 * x0 + ch]);
+    const float b = r1[3 * x0 + ch] + fx * (r1[3 * x1 + ch] - r1[3 * x0 + ch]);
+    out[ch] = a + fy * (b - a);
+  }
+  return out;
+}
+
+absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::shared_ptr<EmbreeDevice> device) {
+  std::unique_ptr<Renderer> r(new Renderer());
+  r->rig_ = rig;
+  r->device_ = std::move(device);
+  auto machine = MachineModel::Load(rig.machine);
+  if (!machine.ok()) return machine.status();
+  r->machine_ = std::make_unique<MachineModel>(std::move(*machine));
+  r->machine_scenes_ = std::make_unique<MachineScenes>(r->device_, *r->machine_);
+  auto dome = DomeMesh::Build(rig.dome);
+  if (!dome.ok()) return dome.status();
+  r->dome_ = std::move(*dome);
+  r->dome_scene_ = r->device_->MakeTriangleScene(r->dome_.positions, r->dome_.indices);
+
+  // The links fixed in the upper frame hide the same dome points in every frame: bake them into
+  // the map once, with their visual meshes (no margin: their pose relative to the cameras is
+  // exact, and an inflated body would swallow cameras mounted on it).
+  const std::vector<Eigen::Isometry3d> upper_from_links = r->machine_->UpperFromLinks(r->machine_->NeutralPose());
+  std::vector<EmbreeDevice::Instance> fixed;
+  for (const LinkScenes& l : r->machine_scenes_->links()) {
+    if (l.visual && r->machine_->links()[l.link_index].fixed_in_upper)
+      fixed.push_back({l.visual.get(), upper_from_links[l.link_index]});
+  }
+  ScenePtr fixed_scene = r->device_->MakeInstanceScene(fixed);
+  r->map_ = DomeCameraMap::Build(r->dome_, rig.cameras, fixed.empty() ? nullptr : fixed_scene.get());
+  for (const RigCamera& cam : rig.cameras) {
+    r->cam_from_upper_.push_back(cam.cam_from_upper().matrix().topRows<3>().cast<float>());
+  }
+  if (auto s = r->device_->TakeError(); !s.ok()) return s;
+  return r;
+}
+
+absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const JointAngles& angles,
+                                                                         std::vector<cv::Mat> images) const {
+  if (images.size() != rig_.cameras.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("expected ", rig_.cameras.size(), " camera images, got ", images.size()));
+  }
+  for (size_t c = 0; c < images.size(); ++c) {
+    const calib::CameraModel& model = rig_.cameras[c].model;
+    if (images[c].type() != CV_8UC3 || images[c].cols != model.width() || images[c].rows != model.height()) {
+      return absl::InvalidArgumentError(absl::StrCat("camera '", rig_.cameras[c].id, "': image is ", images[c].cols, "x",
+                                                     images[c].rows, " RGB8=", images[c].type() == CV_8UC3,
+                                                     ", calibration expects ", model.width(), "x", model.height()));
+    }
+  }
+  auto valid = machine_->Validate(angles);
+  if (!valid.ok()) return valid.status();
+
+  auto frame = std::make_shared<FrameState>();
+  frame->joint_angles = *valid;
+  frame->swing_rad = frame->joint_angles.count(machine_->swing_joint()) ? frame->joint_angles.at(machine_->swing_joint()) : 0.0;
+  frame->upper_from_links = machine_->UpperFromLinks(frame->joint_angles);
+
+  std::vector<EmbreeDevice::Instance> render_instances = {{dome_scene_.get(), Eigen::Isometry3d::Identity()}};
+  frame->render_instance_link = {-1};
+  const auto visual = MachineScenes::Representation::kVisual;
+  for (const auto& inst : machine_scenes_->Instances(frame->upper_from_links, visual, false)) render_instances.push_back(inst);
+  for (int link : machine_scenes_->InstanceLinks(visual, false)) frame->render_instance_link.push_back(link);
+  frame->render_scene = device_->MakeInstanceScene(render_instances);
+
+  const auto occluder = MachineScenes::Representation::kOccluder;
+  frame->occluder_scene = device_->MakeInstanceScene(machine_scenes_->Instances(frame->upper_from_links, occluder, true));
+  frame->occlusion = RunOcclusionPass(map_, frame->occluder_scene.get(),
+                                      PosedOccluderSpheres(*machine_scenes_, frame->upper_from_links), &frame->vertex_mask);
+  frame->images = std::move(images);
+  if (auto s = device_->TakeError(); !s.ok()) return s;
+  return std::shared_ptr<const FrameState>(std::move(frame));
+}
+
+void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
+                      cv::Mat* rgb) const {
+  rgb->create(view.height, view.width, CV_8UC3);
+  const Eigen::Isometry3d upper_from_view =
+      view.frame == ViewFrame::kUpper ? view.parent_from_view
+                                      : MachineModel::BaseFromUpper(frame.swing_rad).inverse() * view.parent_from_view;
+  const Eigen::Matrix3f rot = upper_from_view.linear().cast<float>();
+  const Eigen::Vector3f trans = upper_from_view.translation().cast<float>();
+  const std::vector<CameraMask>& mask = options.mode == RenderMode::kProposed ? frame.vertex_mask : map_.fov_mask;
+  RTCScene scene = options.arm == ArmStyle::kHidden ? dome_scene_.get() : frame.render_scene.get();
+  const float theta_th = static_cast<float>(rig_.blend.theta_th_rad);
+  const int num_cameras = static_cast<int>(rig_.cameras.size());
+
+  // Colour of a dome point, or black where no allowed camera images it.
+  auto shade_dome = [&](const Eigen::Vector3f& p, unsigned prim) -> Eigen::Vector3f {
+    const std::uint32_t* tri = dome_.indices.data() + 3 * prim;
+    const CameraMask allowed = mask[tri[0]] & mask[tri[1]] & mask[tri[2]];
+    int best[2] = {-1, -1};
+    float best_theta[2] = {std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity()};
+    Eigen::Vector2d best_px[2];
+    for (int c = 0; c < num_cameras; ++c) {
+      if (!(allowed & (1u << c))) continue;
+      const Eigen::Vector3f q = cam_from_upper_[c].leftCols<3>() * p + cam_from_upper_[c].col(3);
+      const float theta = std::atan2(std::sqrt(q.x() * q.x() + q.y() * q.y()), q.z());  // Eq. 4
+      if (theta >= best_theta[1]) continue;
+      Eigen::Vector2d px;
+      const calib::CameraModel& model = rig_.cameras[c].model;
+      if (!model.ImgFromCam(q.cast<double>(), &px) || !model.InImage(px)) continue;
+      if (theta < best_theta[0]) {
+        best[1] = best[0]; best_theta[1] = best_theta[0]; best_px[1] = best_px[0];
+        best[0] = c; best_theta[0] = theta; best_px[0] = px;
+      } else {
+        best[1] = c; best_theta[1] = theta; best_px[1] = px;
+      }
+    }
+    if (best[0] < 0) return Eigen::Vector3f::Zero();
+    const Eigen::Vector3f a = SampleBilinear(frame.images[best[0]], static_cast<float>(best_px[0].x()), static_cast<float>(best_px[0].y()));
+    if (best[1] < 0) return a;
+    const float alpha = BlendAlpha(best_theta[1] - best_theta[0], theta_th);  // Eq. 5-6
+    if (alpha >= 1.0f) return a;
+    const Eigen::Vector3f b = SampleBilinear(frame.images[best[1]], static_cast<float>(best_px[1].x()), static_cast<float>(best_px[1].y()));
+    return alpha * a + (1.0f - alpha) * b;
+  };
+
+  auto trace_dome = [&](const Eigen::Vector3f& o, const Eigen::Vector3f& d) -> Eigen::Vector3f {
+    RTCIntersectContext context;
+    rtcInitIntersectContext(&context);
+    RTCRayHit rh = MakeRayHit(o, d);
+    rtcIntersect1(dome_scene_.get(), &context, &rh);
+    if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return Eigen::Vector3f::Zero();
+    return shade_dome(o + rh.ray.tfar * d, rh.hit.primID);
+  };
+
+  auto shade_machine = [&](int link, const RTCRayHit& rh, const Eigen::Vector3f& d) -> Eigen::Vector3f {
+    const TriangleMesh& mesh = machine_->links()[link].visual;
+    const std::uint32_t* tri = mesh.indices.data() + 3 * rh.hit.primID;
+    Eigen::Vector3f albedo = mesh.base_color * 255.0f;
+    if (mesh.texture && !mesh.uvs.empty()) {
+      const float w0 = 1.0f - rh.hit.u - rh.hit.v;
+      const Eigen::Vector2f uv = w0 * mesh.uvs[tri[0]] + rh.hit.u * mesh.uvs[tri[1]] + rh.hit.v * mesh.uvs[tri[2]];
+      const cv::Mat& tex = mesh.texture->rgb;
+      const float tu = uv.x() - std::floor(uv.x());
+      const float tv = uv.y() - std::floor(uv.y());
+      albedo = SampleBilinear(tex, tu * tex.cols, (1.0f - tv) * tex.rows);
+    }
+    // Geometric normal from the object space of the instance, rotated into the upper frame.
+    const Eigen::Vector3f n_obj(rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z);
+    const Eigen::Vector3f n = (frame.upper_from_links[link].linear().cast<float>() * n_obj).normalized();
+    // Headlight plus a fixed sun: enough shape cues without pretending to be a lighting model.
+    const Eigen::Vector3f sun = Eigen::Vector3f(0.3f, 0.2f, 0.93f).normalized();
+    const float shade = 0.35f + 0.4f * std::abs(n.dot(d)) + 0.25f * std::max(0.0f, std::abs(n.dot(sun)));
+    return albedo * std::min(shade, 1.0f);
+  };
+
+  tbb::parallel_for(tbb::blocked_range<int>(0, view.height, 4), [&](const tbb::blocked_range<int>& rows) {
+    RTCIntersectContext context;
+    for (int y = rows.begin(); y != rows.end(); ++y) {
+      std::uint8_t* out = rgb->ptr<std::uint8_t>(y);
+      for (int x = 0; x < view.width; ++x) {
+        Eigen::Vector3d o_view, d_view;
+        view.RayInView(x + 0.5, y + 0.5, &o_view, &d_view);
+        const Eigen::Vector3f o = rot * o_view.cast<float>() + trans;
+        const Eigen::Vector3f d = rot * d_view.cast<float>();
+        rtcInitIntersectContext(&context);
+        RTCRayHit rh = MakeRayHit(o, d);
+        rtcIntersect1(scene, &context, &rh);
+        Eigen::Vector3f color = Eigen::Vector3f::Zero();
+        if (rh.hit.geomID != RTC_INVALID_GEOMETRY_ID) {
+          const bool dome_hit = scene == dome_scene_.get() || frame.render_instance_link[rh.hit.instID[0]] < 0;
+          if (dome_hit) {
+            color = shade_dome(o + rh.ray.tfar * d, rh.hit.primID);
+          } else {
+            const Eigen::Vector3f machine = shade_machine(frame.render_instance_link[rh.hit.instID[0]], rh, d);
+            if (options.arm == ArmStyle::kGhost) {
+              color = options.ghost_opacity * machine + (1.0f - options.ghost_opacity) * trace_dome(o, d);
+            } else {
+              color = machine;
+            }
+          }
+        }
+        out[3 * x + 0] = static_cast<std::uint8_t>(std::clamp(color.x() + 0.5f, 0.0f, 255.0f));
+        out[3 * x + 1] = static_cast<std::uint8_t>(std::clamp(color.y() + 0.5f, 0.0f, 255.0f));
+        out[3 * x + 2] = static_cast<std::uint8_t>(std::clamp(color.z() + 0.5f, 0.0f, 255.0f));
+      }
+    }
+  });
+}
+
+}  // namespace excaview::scene

@@ -1,0 +1,100 @@
+// The arbitrary-viewpoint renderer (seed 000 §3): fisheye images projected onto the dome, the
+// machine's arm removed by per-vertex camera masks, the machine drawn as a CG model.
+//
+// Two stages, as the server runs them:
+//  - PrepareFrame (once per sensor frame, shared by every viewer): validate and pose the
+//    machine, build the frame's top-level scenes, run the occlusion pass, keep the images.
+//    The result is immutable and can be read by any number of render threads.
+//  - Render (per viewer): one primary ray per pixel into dome + machine; dome hits are
+//    projected exactly into the two cameras with the smallest incidence angle among those the
+//    mask allows (Eq. 4-6) and bilinearly sampled; machine hits are textured and shaded.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "absl/status/statusor.h"
+#include "scene/dome.h"
+#include "scene/dome_camera_map.h"
+#include "scene/embree_device.h"
+#include "scene/machine_model.h"
+#include "scene/machine_scene.h"
+#include "scene/occlusion_pass.h"
+#include "scene/rig.h"
+#include "scene/virtual_camera.h"
+
+namespace excaview::scene {
+
+enum class RenderMode {
+  kProposed,      // arm removed: only cameras that see past the machine (seed 000)
+  kConventional,  // every camera that images the point, the arm smeared on the dome
+};
+enum class ArmStyle { kSolid, kGhost, kHidden };
+
+struct RenderOptions {
+  RenderMode mode = RenderMode::kProposed;
+  ArmStyle arm = ArmStyle::kSolid;
+  float ghost_opacity = 0.35f;
+};
+
+// One sensor frame, ready to render.
+struct FrameState {
+  JointAngles joint_angles;                       // validated
+  double swing_rad = 0.0;
+  std::vector<Eigen::Isometry3d> upper_from_links;
+  ScenePtr render_scene;                          // instance 0: dome, then visual links
+  std::vector<int> render_instance_link;          // instance id -> link index (-1: dome)
+  ScenePtr occluder_scene;                        // moving hulls, upper frame
+  std::vector<CameraMask> vertex_mask;            // proposed per-vertex camera mask
+  std::vector<cv::Mat> images;                    // RGB8 per rig camera
+  OcclusionStats occlusion;
+};
+
+class Renderer {
+ public:
+  // Loads the machine, builds the dome and the dome-camera map. Long for big domes (about a
+  // second per 100k vertices and camera); prints nothing, the caller reports progress.
+  static absl::StatusOr<std::unique_ptr<Renderer>> Create(const Rig& rig,
+                                                          std::shared_ptr<EmbreeDevice> device);
+
+  // `images[c]` belongs to rig camera c, RGB8, at the camera model's resolution.
+  absl::StatusOr<std::shared_ptr<const FrameState>> PrepareFrame(const JointAngles& angles,
+                                                                 std::vector<cv::Mat> images) const;
+
+  // Renders into `rgb` (resized to the view, RGB8). The view must be valid.
+  void Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
+              cv::Mat* rgb) const;
+
+  const Rig& rig() const { return rig_; }
+  const MachineModel& machine() const { return *machine_; }
+  const MachineScenes& machine_scenes() const { return *machine_scenes_; }
+  const DomeMesh& dome() const { return dome_; }
+  const DomeCameraMap& dome_camera_map() const { return map_; }
+  RTCScene dome_scene() const { return dome_scene_.get(); }
+
+ private:
+  Renderer() = default;
+
+  Rig rig_;
+  std::shared_ptr<EmbreeDevice> device_;
+  std::unique_ptr<MachineModel> machine_;
+  std::unique_ptr<MachineScenes> machine_scenes_;
+  DomeMesh dome_;
+  ScenePtr dome_scene_;
+  DomeCameraMap map_;
+  std::vector<Eigen::Matrix<float, 3, 4>> cam_from_upper_;  // per camera
+};
+
+// Bilinear RGB sample at continuous pixel (u, v) (pixel centres at +0.5), clamped at borders.
+Eigen::Vector3f SampleBilinear(const cv::Mat& rgb, float u, float v);
+
+// Seed 000 Eq. 6: weight of the camera with the smaller incidence angle, given the difference
+// of the two smallest incidence angles.
+inline float BlendAlpha(float theta_diff, float theta_th) {
+  if (theta_diff >= theta_th) return 1.0f;
+  return 0.5f * (1.0f + std::sin(theta_diff / (2.0f * theta_th) * static_cast<float>(M_PI)));
+}
+
+}  // namespace excaview::scene

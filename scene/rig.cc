@@ -1,0 +1,269 @@
+#include "scene/rig.h"
+
+#include <cstdio>
+#include <fstream>
+#include <set>
+
+#include <yaml-cpp/yaml.h>
+
+#include "absl/strings/str_cat.h"
+#include "calib/calib_io.h"
+#include "calib/rigid.h"
+
+namespace excaview::scene {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string Where(const fs::path& file, const YAML::Node& node) {
+  const YAML::Mark mark = node.Mark();
+  if (mark.line < 0) return file.string();
+  return absl::StrCat(file.string(), ":", mark.line + 1);
+}
+
+absl::Status Unknown(const fs::path& file, const YAML::Node& map, const std::set<std::string>& allowed,
+                     const std::string& section) {
+  for (const auto& kv : map) {
+    const std::string key = kv.first.as<std::string>();
+    if (!allowed.count(key)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(Where(file, kv.first), ": unknown key '", key, "' in ", section));
+    }
+  }
+  return absl::OkStatus();
+}
+
+template <typename T>
+absl::StatusOr<T> Get(const fs::path& file, const YAML::Node& map, const std::string& key,
+                      const std::string& section) {
+  const YAML::Node node = map[key];
+  if (!node) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(Where(file, map), ": missing '", key, "' in ", section));
+  }
+  try {
+    return node.as<T>();
+  } catch (const YAML::Exception&) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(Where(file, node), ": '", key, "' in ", section, " has the wrong type"));
+  }
+}
+
+template <typename T>
+absl::Status GetOptional(const fs::path& file, const YAML::Node& map, const std::string& key,
+                         const std::string& section, T* out) {
+  if (!map[key]) return absl::OkStatus();
+  auto value = Get<T>(file, map, key, section);
+  if (!value.ok()) return value.status();
+  *out = *value;
+  return absl::OkStatus();
+}
+
+absl::StatusOr<Eigen::Vector3d> GetVector3(const fs::path& file, const YAML::Node& map,
+                                           const std::string& key, const std::string& section) {
+  auto v = Get<std::vector<double>>(file, map, key, section);
+  if (!v.ok()) return v.status();
+  if (v->size() != 3) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(Where(file, map[key]), ": '", key, "' needs 3 numbers, got ", v->size()));
+  }
+  return Eigen::Vector3d((*v)[0], (*v)[1], (*v)[2]);
+}
+
+absl::StatusOr<Eigen::Isometry3d> ParsePose(const fs::path& file, const YAML::Node& node,
+                                            const std::string& section) {
+  if (!node.IsMap()) {
+    return absl::InvalidArgumentError(absl::StrCat(Where(file, node), ": ", section,
+                                                   " must be a map {xyz: [...], rpy_deg: [...]}"));
+  }
+  if (auto s = Unknown(file, node, {"xyz", "rpy_deg"}, section); !s.ok()) return s;
+  auto xyz = GetVector3(file, node, "xyz", section);
+  if (!xyz.ok()) return xyz.status();
+  auto rpy = GetVector3(file, node, "rpy_deg", section);
+  if (!rpy.ok()) return rpy.status();
+  return calib::IsometryFromXyzRpy(*xyz, *rpy * (M_PI / 180.0));
+}
+
+absl::StatusOr<RigCamera> ParseCamera(const fs::path& file, const YAML::Node& node, size_t index) {
+  const std::string section = absl::StrCat("cameras[", index, "]");
+  if (!node.IsMap()) return absl::InvalidArgumentError(absl::StrCat(Where(file, node), ": ", section, " must be a map"));
+  if (auto s = Unknown(file, node, {"id", "model", "file", "upper_from_cam", "max_incidence_deg", "pinhole"}, section); !s.ok()) return s;
+  RigCamera cam;
+  auto id = Get<std::string>(file, node, "id", section);
+  if (!id.ok()) return id.status();
+  cam.id = *id;
+  auto kind = Get<std::string>(file, node, "model", section);
+  if (!kind.ok()) return kind.status();
+  cam.model_kind = *kind;
+  const fs::path dir = file.parent_path();
+  if (cam.model_kind == "ocam" || cam.model_kind == "opencv_fisheye") {
+    auto rel = Get<std::string>(file, node, "file", section);
+    if (!rel.ok()) return rel.status();
+    cam.model_file = fs::absolute(dir / *rel).lexically_normal();
+    if (cam.model_kind == "ocam") {
+      auto m = calib::ReadOCamCalib(cam.model_file);
+      if (!m.ok()) return absl::InvalidArgumentError(absl::StrCat(Where(file, node["file"]), ": camera '", cam.id, "': ", m.status().message()));
+      double max_deg = 0.0;
+      if (auto s = GetOptional(file, node, "max_incidence_deg", section, &max_deg); !s.ok()) return s;
+      if (max_deg > 0.0) m->max_incidence_rad = max_deg * M_PI / 180.0;
+      cam.model = *m;
+    } else {
+      auto m = calib::ReadOpenCvFisheyeYaml(cam.model_file);
+      if (!m.ok()) return absl::InvalidArgumentError(absl::StrCat(Where(file, node["file"]), ": camera '", cam.id, "': ", m.status().message()));
+      double max_deg = 0.0;
+      if (auto s = GetOptional(file, node, "max_incidence_deg", section, &max_deg); !s.ok()) return s;
+      if (max_deg > 0.0) m->max_incidence_rad = max_deg * M_PI / 180.0;
+      cam.model = *m;
+    }
+  } else if (cam.model_kind == "pinhole") {
+    const YAML::Node p = node["pinhole"];
+    if (!p || !p.IsMap()) return absl::InvalidArgumentError(absl::StrCat(Where(file, node), ": ", section, ": pinhole camera needs 'pinhole: {fx, fy, cx, cy, width, height}'"));
+    calib::PinholeModel m;
+    auto fx = Get<double>(file, p, "fx", section); if (!fx.ok()) return fx.status();
+    auto fy = Get<double>(file, p, "fy", section); if (!fy.ok()) return fy.status();
+    auto cx = Get<double>(file, p, "cx", section); if (!cx.ok()) return cx.status();
+    auto cy = Get<double>(file, p, "cy", section); if (!cy.ok()) return cy.status();
+    auto w = Get<int>(file, p, "width", section); if (!w.ok()) return w.status();
+    auto h = Get<int>(file, p, "height", section); if (!h.ok()) return h.status();
+    m.fx = *fx; m.fy = *fy; m.cx = *cx; m.cy = *cy; m.width = *w; m.height = *h;
+    if (!(m.fx > 0 && m.fy > 0 && m.width > 0 && m.height > 0)) return absl::InvalidArgumentError(absl::StrCat(Where(file, p), ": pinhole needs positive fx, fy, width, height"));
+    cam.model = m;
+  } else {
+    return absl::InvalidArgumentError(absl::StrCat(Where(file, node["model"]), ": unknown camera model '", cam.model_kind, "' (ocam, opencv_fisheye or pinhole)"));
+  }
+  if (!node["upper_from_cam"]) return absl::InvalidArgumentError(absl::StrCat(Where(file, node), ": camera '", cam.id, "' has no upper_from_cam"));
+  auto pose = ParsePose(file, node["upper_from_cam"], section + ".upper_from_cam");
+  if (!pose.ok()) return pose.status();
+  cam.upper_from_cam = *pose;
+  return cam;
+}
+
+}  // namespace
+
+int Rig::FindCamera(const std::string& id) const {
+  for (size_t i = 0; i < cameras.size(); ++i)
+    if (cameras[i].id == id) return static_cast<int>(i);
+  return -1;
+}
+
+absl::StatusOr<Rig> ReadRig(const fs::path& path) {
+  YAML::Node root;
+  try {
+    if (!fs::exists(path)) return absl::NotFoundError(absl::StrCat("rig file not found: ", path.string()));
+    root = YAML::LoadFile(path.string());
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat(path.string(), ":", e.mark.line + 1, ": ", e.msg));
+  }
+  if (!root.IsMap()) return absl::InvalidArgumentError(absl::StrCat(path.string(), ": a rig file is a YAML map"));
+  if (auto s = Unknown(path, root, {"machine", "dome", "blend", "cameras"}, "rig"); !s.ok()) return s;
+
+  Rig rig;
+  rig.path = fs::absolute(path).lexically_normal();
+  const fs::path dir = rig.path.parent_path();
+
+  const YAML::Node machine = root["machine"];
+  if (!machine || !machine.IsMap()) return absl::InvalidArgumentError(absl::StrCat(Where(path, root), ": missing 'machine' map"));
+  if (auto s = Unknown(path, machine, {"urdf", "package_dirs", "swing_joint", "occluder_margin_m", "limit_tolerance_rad"}, "machine"); !s.ok()) return s;
+  auto urdf = Get<std::string>(path, machine, "urdf", "machine");
+  if (!urdf.ok()) return urdf.status();
+  rig.machine.urdf = (dir / *urdf).lexically_normal();
+  std::vector<std::string> package_dirs;
+  if (auto s = GetOptional(path, machine, "package_dirs", "machine", &package_dirs); !s.ok()) return s;
+  for (const auto& p : package_dirs) rig.machine.package_dirs.push_back((dir / p).lexically_normal());
+  if (auto s = GetOptional(path, machine, "swing_joint", "machine", &rig.machine.swing_joint); !s.ok()) return s;
+  if (auto s = GetOptional(path, machine, "occluder_margin_m", "machine", &rig.machine.occluder_margin_m); !s.ok()) return s;
+  if (auto s = GetOptional(path, machine, "limit_tolerance_rad", "machine", &rig.machine.limit_tolerance_rad); !s.ok()) return s;
+  if (!(rig.machine.occluder_margin_m >= 0.0f && rig.machine.occluder_margin_m < 2.0f))
+    return absl::InvalidArgumentError(absl::StrCat(Where(path, machine), ": occluder_margin_m must be in [0, 2) m"));
+
+  if (const YAML::Node dome = root["dome"]) {
+    if (auto s = Unknown(path, dome, {"ground_radius_m", "radius_m", "target_vertices", "ground_share", "outer_ratio"}, "dome"); !s.ok()) return s;
+    if (auto s = GetOptional(path, dome, "ground_radius_m", "dome", &rig.dome.ground_radius_m); !s.ok()) return s;
+    if (auto s = GetOptional(path, dome, "radius_m", "dome", &rig.dome.radius_m); !s.ok()) return s;
+    if (auto s = GetOptional(path, dome, "target_vertices", "dome", &rig.dome.target_vertices); !s.ok()) return s;
+    if (auto s = GetOptional(path, dome, "ground_share", "dome", &rig.dome.ground_share); !s.ok()) return s;
+    if (auto s = GetOptional(path, dome, "outer_ratio", "dome", &rig.dome.outer_ratio); !s.ok()) return s;
+  }
+  if (const YAML::Node blend = root["blend"]) {
+    if (auto s = Unknown(path, blend, {"theta_th_deg"}, "blend"); !s.ok()) return s;
+    double deg = rig.blend.theta_th_rad * 180.0 / M_PI;
+    if (auto s = GetOptional(path, blend, "theta_th_deg", "blend", &deg); !s.ok()) return s;
+    if (!(deg > 0.0 && deg < 90.0)) return absl::InvalidArgumentError(absl::StrCat(Where(path, blend), ": theta_th_deg must be in (0, 90)"));
+    rig.blend.theta_th_rad = deg * M_PI / 180.0;
+  }
+
+  const YAML::Node cameras = root["cameras"];
+  if (!cameras || !cameras.IsSequence() || cameras.size() == 0)
+    return absl::InvalidArgumentError(absl::StrCat(Where(path, root), ": 'cameras' must be a non-empty list"));
+  if (cameras.size() > kMaxCameras)
+    return absl::InvalidArgumentError(absl::StrCat(Where(path, cameras), ": at most ", kMaxCameras, " cameras, got ", cameras.size()));
+  for (size_t i = 0; i < cameras.size(); ++i) {
+    auto cam = ParseCamera(rig.path, cameras[i], i);
+    if (!cam.ok()) return cam.status();
+    if (rig.FindCamera(cam->id) >= 0)
+      return absl::InvalidArgumentError(absl::StrCat(Where(path, cameras[i]), ": duplicate camera id '", cam->id, "'"));
+    rig.cameras.push_back(std::move(*cam));
+  }
+  return rig;
+}
+
+// Numbers as short as they round-trip to the precision that matters for a rig (12 digits), so
+// the file stays readable (2.55, not 2.5499999999999998).
+static std::string Num(double v) {
+  char buffer[32];
+  std::snprintf(buffer, sizeof(buffer), "%.12g", v == 0.0 ? 0.0 : v);
+  return buffer;
+}
+
+absl::Status WriteRig(const Rig& rig, const fs::path& path) {
+  const fs::path dir = fs::absolute(path).parent_path();
+  auto rel = [&](const fs::path& p) { return fs::relative(p, dir).generic_string(); };
+  YAML::Emitter out;
+  out << YAML::BeginMap;
+  out << YAML::Key << "machine" << YAML::Value << YAML::BeginMap;
+  out << YAML::Key << "urdf" << YAML::Value << rel(rig.machine.urdf);
+  out << YAML::Key << "package_dirs" << YAML::Value << YAML::Flow << YAML::BeginSeq;
+  for (const auto& p : rig.machine.package_dirs) out << rel(p);
+  out << YAML::EndSeq;
+  out << YAML::Key << "swing_joint" << YAML::Value << rig.machine.swing_joint;
+  out << YAML::Key << "occluder_margin_m" << YAML::Value << Num(std::round(rig.machine.occluder_margin_m * 1e6) / 1e6);
+  out << YAML::EndMap;
+  out << YAML::Key << "dome" << YAML::Value << YAML::Flow << YAML::BeginMap
+      << YAML::Key << "ground_radius_m" << YAML::Value << Num(rig.dome.ground_radius_m)
+      << YAML::Key << "radius_m" << YAML::Value << Num(rig.dome.radius_m)
+      << YAML::Key << "target_vertices" << YAML::Value << rig.dome.target_vertices << YAML::EndMap;
+  out << YAML::Key << "blend" << YAML::Value << YAML::Flow << YAML::BeginMap
+      << YAML::Key << "theta_th_deg" << YAML::Value << Num(rig.blend.theta_th_rad * 180.0 / M_PI) << YAML::EndMap;
+  out << YAML::Key << "cameras" << YAML::Value << YAML::BeginSeq;
+  for (const RigCamera& cam : rig.cameras) {
+    out << YAML::BeginMap;
+    out << YAML::Key << "id" << YAML::Value << cam.id;
+    out << YAML::Key << "model" << YAML::Value << cam.model_kind;
+    if (!cam.model_file.empty()) out << YAML::Key << "file" << YAML::Value << rel(cam.model_file);
+    if (cam.model_kind != "pinhole") {
+      // The field of view is not part of the model files; keep it explicit.
+      out << YAML::Key << "max_incidence_deg" << YAML::Value << Num(cam.model.MaxIncidenceRad() * 180.0 / M_PI);
+    }
+    if (const auto* p = std::get_if<calib::PinholeModel>(&cam.model.variant())) {
+      out << YAML::Key << "pinhole" << YAML::Value << YAML::Flow << YAML::BeginMap
+          << YAML::Key << "fx" << YAML::Value << Num(p->fx) << YAML::Key << "fy" << YAML::Value << Num(p->fy)
+          << YAML::Key << "cx" << YAML::Value << Num(p->cx) << YAML::Key << "cy" << YAML::Value << Num(p->cy)
+          << YAML::Key << "width" << YAML::Value << p->width << YAML::Key << "height" << YAML::Value << p->height
+          << YAML::EndMap;
+    }
+    const Eigen::Vector3d xyz = cam.upper_from_cam.translation();
+    const Eigen::Vector3d rpy = calib::RpyFromRotation(cam.upper_from_cam.linear()) * (180.0 / M_PI);
+    out << YAML::Key << "upper_from_cam" << YAML::Value << YAML::Flow << YAML::BeginMap
+        << YAML::Key << "xyz" << YAML::Value << YAML::BeginSeq << Num(xyz.x()) << Num(xyz.y()) << Num(xyz.z()) << YAML::EndSeq
+        << YAML::Key << "rpy_deg" << YAML::Value << YAML::BeginSeq << Num(rpy.x()) << Num(rpy.y()) << Num(rpy.z()) << YAML::EndSeq
+        << YAML::EndMap;
+    out << YAML::EndMap;
+  }
+  out << YAML::EndSeq << YAML::EndMap;
+  std::ofstream f(path);
+  if (!f) return absl::PermissionDeniedError(absl::StrCat("cannot write rig file ", path.string()));
+  f << "# excaview rig file: see docs/RIG.md\n" << out.c_str() << "\n";
+  return f.good() ? absl::OkStatus() : absl::DataLossError(absl::StrCat("write failed: ", path.string()));
+}
+
+}  // namespace excaview::scene

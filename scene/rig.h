@@ -1,0 +1,67 @@
+// The rig file (YAML): which cameras, where they sit on the upper structure, which machine
+// model and which dome. Paths inside are relative to the rig file's folder.
+//
+//   machine:
+//     urdf: zx200_description/urdf/zx200.urdf
+//     package_dirs: [.]              # folders that contain package folders (package://NAME/)
+//     swing_joint: swing_joint
+//     occluder_margin_m: 0.10
+//   dome: {ground_radius_m: 15, radius_m: 20, target_vertices: 100000}
+//   blend: {theta_th_deg: 10}
+//   cameras:
+//     - id: front
+//       model: ocam                  # ocam (calib_results.txt) | opencv_fisheye (YAML) | pinhole
+//       file: cameras/front.txt
+//       upper_from_cam: {xyz: [1.7, 0.9, 2.9], rpy_deg: [-135, 0, -90]}
+//
+// The camera frame is x right, y down, z forward; `upper_from_cam` places it in the upper frame
+// (roll, pitch, yaw applied as R = Rz(yaw) Ry(pitch) Rx(roll), as URDF does).
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "absl/status/statusor.h"
+#include "calib/camera_model.h"
+#include "scene/dome.h"
+#include "scene/machine_model.h"
+
+namespace excaview::scene {
+
+struct RigCamera {
+  std::string id;
+  std::string model_kind;               // as in the file: ocam, opencv_fisheye, pinhole
+  std::filesystem::path model_file;     // absolute after loading; empty for inline pinhole
+  calib::CameraModel model;
+  Eigen::Isometry3d upper_from_cam = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d cam_from_upper() const { return upper_from_cam.inverse(); }
+};
+
+struct BlendOptions {
+  // Seed 000 Eq. 6: below this difference of incidence angles two cameras are cross-faded.
+  double theta_th_rad = 10.0 * M_PI / 180.0;
+};
+
+struct Rig {
+  std::filesystem::path path;
+  MachineOptions machine;
+  DomeOptions dome;
+  BlendOptions blend;
+  std::vector<RigCamera> cameras;
+
+  // Index of the camera with this id, or -1.
+  int FindCamera(const std::string& id) const;
+};
+
+// Reads and validates a rig file: unknown keys, missing fields, duplicate camera ids, more than
+// kMaxCameras cameras, unreadable model files are errors naming the file and line.
+absl::StatusOr<Rig> ReadRig(const std::filesystem::path& path);
+// Writes a rig file that ReadRig reads back (model files are referenced, not rewritten).
+absl::Status WriteRig(const Rig& rig, const std::filesystem::path& path);
+
+constexpr int kMaxCameras = 8;  // per-vertex camera masks are 8 bits
+
+}  // namespace excaview::scene

@@ -1,0 +1,84 @@
+// The ground-truth simulator: the dig site and the machine rendered with Embree from their
+// true geometry, seen by the rig's fisheye cameras or by any virtual camera.
+//
+// It shares the camera models and the machine model with the renderer (they are the truth
+// here), but never the dome: ground-truth views trace the real site, so errors of the dome
+// approximation and of arm removal show up instead of cancelling out.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "absl/status/statusor.h"
+#include "scene/machine_model.h"
+#include "scene/machine_scene.h"
+#include "scene/rig.h"
+#include "scene/virtual_camera.h"
+#include "sim/site.h"
+
+namespace excaview::sim {
+
+// What a truth pixel shows, for the fidelity tests.
+enum class TruthLabel : std::uint8_t {
+  kNothing = 0,
+  kGround = 1,    // flat ground (z = 0) outside the pit and the cloth
+  kCloth = 2,
+  kPit = 3,       // ground below z = 0
+  kObstacle = 4,  // truck, person, walls, pipe
+  kMachine = 5,   // any link of the machine
+};
+
+// A digging cycle: reach out, dig in the pit, curl, lift, swing to the truck, dump, swing back.
+// Smooth (cosine-eased) between key poses; periodic with period kPeriodS.
+struct DiggingCycle {
+  static constexpr double kPeriodS = 20.0;
+  static scene::JointAngles At(double t_s);
+};
+
+class Simulator {
+ public:
+  static absl::StatusOr<std::unique_ptr<Simulator>> Create(const scene::Rig& rig,
+                                                           std::shared_ptr<scene::EmbreeDevice> device,
+                                                           SiteSpec site = SiteSpec::Default());
+
+  // The fisheye image of rig camera `camera` (RGB8, at its calibration's resolution) with the
+  // machine at `angles`. With `machine_visible` false the machine is invisible to the camera:
+  // what an unobstructed camera would see, the reference for arm removal.
+  absl::StatusOr<cv::Mat> RenderCamera(int camera, const scene::JointAngles& angles,
+                                       bool machine_visible = true) const;
+  absl::StatusOr<std::vector<cv::Mat>> RenderCameras(const scene::JointAngles& angles,
+                                                     bool machine_visible = true) const;
+
+  // The true view of the site from a virtual camera, with or without the machine. `labels`
+  // (optional) receives a CV_8U TruthLabel per pixel.
+  absl::StatusOr<cv::Mat> RenderTruth(const scene::VirtualCamera& view, const scene::JointAngles& angles,
+                                      bool with_machine, cv::Mat* labels = nullptr) const;
+
+  const Site& site() const { return *site_; }
+  const scene::MachineModel& machine() const { return *machine_; }
+  const scene::Rig& rig() const { return rig_; }
+
+ private:
+  Simulator() = default;
+  struct PosedScene {
+    scene::ScenePtr scene;          // instance 0: site, then machine links
+    std::vector<int> instance_link; // -1 for the site
+    std::vector<Eigen::Isometry3d> base_from_links;
+    double swing = 0.0;
+  };
+  absl::StatusOr<PosedScene> Pose(const scene::JointAngles& angles, bool with_machine) const;
+  // Traces one ray (base frame); returns colour and label. `spread_rad` is the angle one pixel
+  // subtends (0 for orthographic rays, which use `ortho_footprint_m`).
+  Eigen::Vector3f Trace(const PosedScene& posed, const Eigen::Vector3f& origin, const Eigen::Vector3f& dir,
+                        float spread_rad, float ortho_footprint_m, TruthLabel* label) const;
+
+  scene::Rig rig_;
+  std::shared_ptr<scene::EmbreeDevice> device_;
+  std::unique_ptr<scene::MachineModel> machine_;
+  std::unique_ptr<scene::MachineScenes> machine_scenes_;
+  std::unique_ptr<Site> site_;
+};
+
+}  // namespace excaview::sim

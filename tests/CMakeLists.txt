@@ -1,0 +1,28 @@
+include(GoogleTest)
+
+# Where the tests find their data: tests/data in this checkout, and the optional large sets in
+# ../shared/data beside the checkout (tests that need those skip when it is absent).
+set(EXCAVIEW_TEST_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/data")
+set(EXCAVIEW_ASSETS_DIR "${PROJECT_SOURCE_DIR}/assets")
+get_filename_component(EXCAVIEW_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" ABSOLUTE)
+
+function(excaview_test_suite name)
+  cmake_parse_arguments(ARG "" "" "LIBS" ${ARGN})
+  file(GLOB sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/${name}/*.cc")
+  if(NOT sources)
+    return()
+  endif()
+  add_executable(${name}_tests ${sources})
+  target_link_libraries(${name}_tests PRIVATE ${ARG_LIBS} excaview_warnings GTest::gtest_main GTest::gmock)
+  target_compile_definitions(${name}_tests PRIVATE
+    EXCAVIEW_TEST_DATA_DIR="${EXCAVIEW_TEST_DATA_DIR}"
+    EXCAVIEW_ASSETS_DIR="${EXCAVIEW_ASSETS_DIR}"
+    EXCAVIEW_SHARED_DATA_DIR="${EXCAVIEW_SHARED_DATA_DIR}")
+  target_include_directories(${name}_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  gtest_discover_tests(${name}_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${name})
+endfunction()
+
+excaview_test_suite(calib LIBS excaview_calib ${OpenCV_LIBS})
+excaview_test_suite(machine LIBS excaview_scene)
+excaview_test_suite(scene LIBS excaview_scene)
+excaview_test_suite(sim LIBS excaview_sim)

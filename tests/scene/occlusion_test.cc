@@ -1,0 +1,121 @@
+#include "scene/occlusion_pass.h"
+
+#include <gtest/gtest.h>
+
+#include "calib/calib_io.h"
+#include "scene/virtual_camera.h"
+
+namespace excaview::scene {
+namespace {
+
+struct BoxOccluder {
+  std::vector<Eigen::Vector3f> positions;
+  std::vector<std::uint32_t> indices;
+  std::vector<Eigen::Vector3f> triangles;  // 3 vertices per triangle, for the brute force
+};
+
+BoxOccluder MakeBox(const Eigen::Vector3f& center, const Eigen::Vector3f& size) {
+  BoxOccluder box;
+  for (int i = 0; i < 8; ++i) {
+    box.positions.push_back(center + 0.5f * Eigen::Vector3f((i & 1) ? size.x() : -size.x(),
+                                                            (i & 2) ? size.y() : -size.y(),
+                                                            (i & 4) ? size.z() : -size.z()));
+  }
+  const std::uint32_t quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+  for (const auto& q : quads) box.indices.insert(box.indices.end(), {q[0], q[1], q[2], q[0], q[2], q[3]});
+  for (std::uint32_t i : box.indices) box.triangles.push_back(box.positions[i]);
+  return box;
+}
+
+RigCamera MakeCamera(const std::string& id, const Eigen::Vector3d& eye, const Eigen::Vector3d& target) {
+  RigCamera cam;
+  cam.id = id;
+  cam.model_kind = "ocam";
+  cam.model = calib::MakeEquidistantOCam(512, 512, 185.0, 250.0);
+  cam.upper_from_cam = LookAt(eye, target);
+  return cam;
+}
+
+class OcclusionPassTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    auto device = EmbreeDevice::Create(1);
+    ASSERT_TRUE(device.ok());
+    device_ = *device;
+    DomeOptions o;
+    o.target_vertices = 40000;
+    auto dome = DomeMesh::Build(o);
+    ASSERT_TRUE(dome.ok());
+    dome_ = *dome;
+    cameras_ = {MakeCamera("front", {0, 0, 3}, {6, 0, 0}), MakeCamera("left", {0, 2, 3}, {0, 8, 0})};
+    map_ = DomeCameraMap::Build(dome_, cameras_, nullptr);
+  }
+
+  std::shared_ptr<EmbreeDevice> device_;
+  DomeMesh dome_;
+  std::vector<RigCamera> cameras_;
+  DomeCameraMap map_;
+};
+
+TEST_F(OcclusionPassTest, MatchesTheBruteForceTestAndCullsMostRays) {
+  // A 1 m box in front of the front camera, out of sight of the left one's centre.
+  const BoxOccluder box = MakeBox({3.0f, 0.0f, 1.5f}, {1.0f, 1.0f, 1.0f});
+  ScenePtr scene = device_->MakeTriangleScene(box.positions, box.indices);
+  const std::vector<BoundingSphere> spheres = {{{3.0f, 0.0f, 1.5f}, 0.87f}};
+
+  std::vector<CameraMask> fast, brute;
+  const OcclusionStats stats = RunOcclusionPass(map_, scene.get(), spheres, &fast);
+  RunBruteForceOcclusion(dome_, map_, box.triangles, &brute);
+  ASSERT_EQ(fast.size(), dome_.num_vertices());
+  ASSERT_EQ(brute.size(), dome_.num_vertices());
+
+  size_t blocked_front = 0, mismatches = 0;
+  for (size_t v = 0; v < fast.size(); ++v) {
+    if ((map_.static_mask[v] & 1) && !(fast[v] & 1)) ++blocked_front;
+    if (fast[v] != brute[v]) ++mismatches;
+  }
+  EXPECT_GT(blocked_front, 200u);  // the box really hides a patch of ground
+  // Rays that graze an edge may go either way in float arithmetic; nothing more.
+  EXPECT_LE(mismatches, blocked_front / 200 + 2);
+  EXPECT_EQ(stats.rays_blocked, blocked_front + [&] {
+    size_t left = 0;
+    for (size_t v = 0; v < fast.size(); ++v) left += (map_.static_mask[v] & 2) && !(fast[v] & 2);
+    return left;
+  }());
+  // The cone test keeps only rays near the box's silhouette.
+  EXPECT_LT(stats.rays_cast * 10, stats.candidate_vertices);
+  EXPECT_GE(stats.rays_cast, stats.rays_blocked);
+}
+
+TEST_F(OcclusionPassTest, CullingNeverChangesTheResult) {
+  // A long bar seen from both cameras, bounded tightly by several spheres versus one huge one
+  // that contains both cameras (no culling at all): the masks must agree exactly.
+  const BoxOccluder bar = MakeBox({2.5f, 1.0f, 1.2f}, {0.4f, 3.0f, 0.4f});
+  ScenePtr scene = device_->MakeTriangleScene(bar.positions, bar.indices);
+  std::vector<BoundingSphere> tight;
+  for (int i = 0; i < 6; ++i) tight.push_back({{2.5f, 1.0f - 1.5f + 0.25f + 0.5f * i, 1.2f}, 0.42f});
+  const std::vector<BoundingSphere> everything = {{{0.0f, 0.0f, 0.0f}, 100.0f}};
+  std::vector<CameraMask> culled, unculled;
+  const OcclusionStats a = RunOcclusionPass(map_, scene.get(), tight, &culled);
+  const OcclusionStats b = RunOcclusionPass(map_, scene.get(), everything, &unculled);
+  EXPECT_EQ(b.rays_cast, b.candidate_vertices);
+  EXPECT_LT(a.rays_cast, b.rays_cast / 5);
+  EXPECT_GT(a.rays_blocked, 100u);
+  EXPECT_EQ(culled, unculled);
+}
+
+TEST_F(OcclusionPassTest, StaticMapKeepsOnlyWhatTheCameraImages) {
+  // The front camera looks forward: it must not image the dome far behind it.
+  size_t behind_seen = 0, ahead_seen = 0;
+  for (size_t v = 0; v < dome_.num_vertices(); ++v) {
+    const Eigen::Vector3f& p = dome_.positions[v];
+    if (p.z() == 0.0f && p.x() < -8.0f && std::abs(p.y()) < 1.0f) behind_seen += map_.fov_mask[v] & 1;
+    if (p.z() == 0.0f && p.x() > 4.0f && std::abs(p.y()) < 1.0f) ahead_seen += map_.fov_mask[v] & 1;
+  }
+  EXPECT_EQ(behind_seen, 0u);
+  EXPECT_GT(ahead_seen, 100u);
+  EXPECT_EQ(map_.fov_mask, map_.static_mask);  // no static occluders given
+}
+
+}  // namespace
+}  // namespace excaview::scene

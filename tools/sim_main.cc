@@ -1,0 +1,98 @@
+// excaview-sim: the simulator's command line (rig files, camera images, the site).
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+
+#include "absl/strings/str_cat.h"
+#include "scene/image_io.h"
+#include "sim/sim_rig.h"
+#include "sim/simulator.h"
+#include "tools/cli_args.h"
+
+namespace excaview::tools {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr char kUsage[] = R"(excaview-sim: the ground-truth simulator.
+
+  excaview-sim write-rig [--size N] [-o FILE]
+      writes the simulated rig (4 fisheye cameras of N x N, default 2048) and its camera
+      calibration files; default FILE: assets/sim_rig/rig.yaml (rig_N.yaml for N != 2048)
+  excaview-sim cameras [--time T] [--rig FILE] [--no-machine] -o DIR
+      renders the rig's fisheye images at time T of the digging cycle into DIR, and
+      DIR/joints.txt with the joint angles
+  excaview-sim describe-site
+      prints the site (cloth, pit, obstacles) as JSON
+)";
+
+absl::Status Run(int argc, char** argv) {
+  if (argc < 2 || std::string(argv[1]) == "--help" || std::string(argv[1]) == "-h") {
+    std::cout << kUsage;
+    return argc < 2 ? absl::InvalidArgumentError("missing command") : absl::OkStatus();
+  }
+  const std::string command = argv[1];
+  auto parsed = CliArgs::Parse(argc - 1, argv + 1, {"size", "o", "time", "rig"}, {"no-machine"});
+  if (!parsed.ok()) return parsed.status();
+  const CliArgs& args = *parsed;
+  const fs::path assets = sim::DefaultAssetsDir();
+  if (command == "describe-site") {
+    std::cout << sim::SiteSpec::Default().ToJson();
+    return absl::OkStatus();
+  }
+  if (command == "write-rig") {
+    auto size = args.GetDouble("size", 2048);
+    if (!size.ok()) return size.status();
+    const int n = static_cast<int>(*size);
+    if (n < 64 || n > 8192) return absl::InvalidArgumentError("--size must be in 64..8192");
+    const fs::path out = args.Get("o", (assets / "sim_rig" / (n == 2048 ? "rig.yaml" : absl::StrCat("rig_", n, ".yaml"))).string());
+    if (auto s = sim::WriteSimulatedRig(assets, n, out); !s.ok()) return s;
+    std::fprintf(stderr, "rig written to %s\n", out.c_str());
+    return absl::OkStatus();
+  }
+  if (command == "cameras") {
+    if (!args.Has("o")) return absl::InvalidArgumentError("cameras: -o DIR is required");
+    auto time = args.GetDouble("time", 4.0);
+    if (!time.ok()) return time.status();
+    auto rig = scene::ReadRig(args.Get("rig", (assets / "sim_rig/rig.yaml").string()));
+    if (!rig.ok()) return rig.status();
+    auto device = scene::EmbreeDevice::Create();
+    if (!device.ok()) return device.status();
+    auto simulator = sim::Simulator::Create(*rig, *device);
+    if (!simulator.ok()) return simulator.status();
+    const scene::JointAngles angles = sim::DiggingCycle::At(*time);
+    const fs::path dir = args.Get("o");
+    std::error_code ec;
+    fs::create_directories(dir, ec);
+    for (size_t c = 0; c < rig->cameras.size(); ++c) {
+      std::fprintf(stderr, "[%zu/%zu] camera %s ...\n", c + 1, rig->cameras.size(), rig->cameras[c].id.c_str());
+      auto image = (*simulator)->RenderCamera(static_cast<int>(c), angles, !args.Has("no-machine"));
+      if (!image.ok()) return image.status();
+      if (auto s = scene::WriteImage(dir / (rig->cameras[c].id + ".jpg"), *image, 92); !s.ok()) return s;
+    }
+    FILE* f = std::fopen((dir / "joints.txt").c_str(), "w");
+    if (!f) return absl::PermissionDeniedError(absl::StrCat("cannot write ", (dir / "joints.txt").string()));
+    bool first = true;
+    for (const auto& [name, value] : angles) {
+      std::fprintf(f, "%s%s=%.9g", first ? "" : ",", name.c_str(), value);
+      first = false;
+    }
+    std::fprintf(f, "\n");
+    std::fclose(f);
+    std::fprintf(stderr, "images and joints.txt written to %s/\n", dir.c_str());
+    return absl::OkStatus();
+  }
+  return absl::InvalidArgumentError(absl::StrCat("unknown command '", command, "' (write-rig, cameras, describe-site)"));
+}
+
+}  // namespace
+}  // namespace excaview::tools
+
+int main(int argc, char** argv) {
+  const absl::Status status = excaview::tools::Run(argc, argv);
+  if (!status.ok()) {
+    std::fprintf(stderr, "excaview-sim: %s\n", std::string(status.message()).c_str());
+    return status.code() == absl::StatusCode::kInvalidArgument ? 2 : 1;
+  }
+  return 0;
+}
