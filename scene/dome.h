@@ -29,6 +29,10 @@ struct DomeOptions {
   double ground_share = 0.8;
   // Ground ring spacing at the rim relative to the centre.
   double outer_ratio = 4.0;
+  // Occlusion rays to ground vertices do not stop at the ground plane: they run on until this
+  // depth below it. A bucket digging in a pit is below the dome's flat ground, and a ray that
+  // ended at z = 0 would let the camera that sees the bucket paint it onto the ground.
+  double occlusion_below_ground_m = 1.5;
 };
 
 struct DomeMesh {

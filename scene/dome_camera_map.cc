@@ -102,15 +102,23 @@ DomeCameraMap DomeCameraMap::Build(const DomeMesh& dome, const std::vector<RigCa
     const std::uint32_t total = count[kBins];
     bins.vertex.resize(total);
     bins.direction.resize(total);
-    bins.distance.resize(total);
+    bins.ray_length.resize(total);
+    const float below = static_cast<float>(std::max(0.0, dome.options.occlusion_below_ground_m));
     std::vector<std::uint32_t> cursor(count.begin(), count.end() - 1);
     for (size_t v = 0; v < n; ++v) {
       if (bin_of[v] == std::numeric_limits<std::uint32_t>::max()) continue;
       const std::uint32_t slot = cursor[bin_of[v]]++;
       const Eigen::Vector3f to_vertex = dome.positions[v] - center;
+      const float distance = to_vertex.norm();
+      const Eigen::Vector3f dir = to_vertex / distance;
+      float length = distance;
+      if (v < dome.num_ground_vertices && dir.z() < -1e-3f) {
+        // On below the ground, but not farther than 3 m past the vertex at grazing angles.
+        length += std::min(below / -dir.z(), 3.0f * (below > 0.0f));
+      }
       bins.vertex[slot] = static_cast<std::uint32_t>(v);
-      bins.distance[slot] = to_vertex.norm();
-      bins.direction[slot] = to_vertex / bins.distance[slot];
+      bins.direction[slot] = dir;
+      bins.ray_length[slot] = length;
     }
   }
   return map;

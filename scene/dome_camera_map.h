@@ -29,7 +29,9 @@ struct CameraDirectionBins {
   std::vector<std::uint32_t> bin_start;   // kPolarBins * kAzimuthBins + 1 offsets
   std::vector<std::uint32_t> vertex;      // dome vertex id
   std::vector<Eigen::Vector3f> direction; // unit, camera centre -> vertex, upper frame
-  std::vector<float> distance;            // camera centre -> vertex
+  // Length of the occlusion ray: camera centre to the vertex, and for ground vertices on to
+  // DomeOptions::occlusion_below_ground_m below the ground.
+  std::vector<float> ray_length;
 
   static int PolarBin(float polar_rad);
   static int AzimuthBin(float azimuth_rad);

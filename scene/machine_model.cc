@@ -83,7 +83,8 @@ absl::StatusOr<MachineModel> MachineModel::Load(const MachineOptions& options) {
 
   // Tree order, parents first. ReadUrdf has checked that the joints form one tree.
   std::map<std::string, int> urdf_link_index;
-  for (size_t i = 0; i < urdf_links.size(); ++i) urdf_link_index[urdf_links[i].name] = static_cast<int>(i);
+  for (size_t i = 0; i < urdf_links.size(); ++i)
+    urdf_link_index[urdf_links[i].name] = static_cast<int>(i);
   std::multimap<int, int> child_joints;  // urdf link -> joints, in file order
   std::set<int> children;
   for (size_t j = 0; j < joints.size(); ++j) {
@@ -120,29 +121,32 @@ absl::StatusOr<MachineModel> MachineModel::Load(const MachineOptions& options) {
                                                    "' (joints: ", JointNames(joints), ")"));
   }
   if (joints[swing].type != JointType::kContinuous && joints[swing].type != JointType::kRevolute) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        file, ": swing joint '", options.swing_joint, "' must be revolute or continuous"));
+    return absl::InvalidArgumentError(absl::StrCat(file, ": swing joint '", options.swing_joint,
+                                                   "' must be revolute or continuous"));
   }
   model.turns_with_swing_.assign(num_links, false);
   for (size_t i = 0; i < num_links; ++i) {
-    model.turns_with_swing_[i] = parent_joint[i] == swing ||
-                                 (parent_position[i] >= 0 && model.turns_with_swing_[parent_position[i]]);
+    model.turns_with_swing_[i] =
+        parent_joint[i] == swing ||
+        (parent_position[i] >= 0 && model.turns_with_swing_[parent_position[i]]);
   }
 
   // Link frames at zero angles, for the swing axis and the ground.
   std::vector<Eigen::Isometry3d> root_from_link(num_links, Eigen::Isometry3d::Identity());
   for (size_t i = 1; i < num_links; ++i) {
-    root_from_link[i] = root_from_link[parent_position[i]] * joints[parent_joint[i]].parent_from_joint;
+    root_from_link[i] =
+        root_from_link[parent_position[i]] * joints[parent_joint[i]].parent_from_joint;
   }
   int swing_parent = 0;
   while (order[swing_parent] != urdf_link_index.at(joints[swing].parent)) ++swing_parent;
-  const Eigen::Isometry3d root_from_swing = root_from_link[swing_parent] * joints[swing].parent_from_joint;
+  const Eigen::Isometry3d root_from_swing =
+      root_from_link[swing_parent] * joints[swing].parent_from_joint;
   const Eigen::Vector3d swing_axis_in_root = root_from_swing.linear() * joints[swing].axis;
   if (swing_axis_in_root.z() < std::cos(kSwingAxisTolerance)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        file, ": swing joint '", options.swing_joint, "' turns about (", swing_axis_in_root.x(), ", ",
-        swing_axis_in_root.y(), ", ", swing_axis_in_root.z(),
-        ") in the root link's frame; it must turn about +z"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(file, ": swing joint '", options.swing_joint, "' turns about (",
+                     swing_axis_in_root.x(), ", ", swing_axis_in_root.y(), ", ",
+                     swing_axis_in_root.z(), ") in the root link's frame; it must turn about +z"));
   }
 
   // Meshes, merged per link in the link frame. A file used by several visuals is read once, and
@@ -161,17 +165,19 @@ absl::StatusOr<MachineModel> MachineModel::Load(const MachineOptions& options) {
       absl::StatusOr<std::filesystem::path> mesh_path =
           ResolveMeshUri(visual.mesh_uri, urdf_dir, package_dirs);
       if (!mesh_path.ok()) {
-        return absl::Status(mesh_path.status().code(), where + std::string(mesh_path.status().message()));
+        return absl::Status(mesh_path.status().code(),
+                            where + std::string(mesh_path.status().message()));
       }
       auto cached = mesh_files.find(*mesh_path);
       if (cached == mesh_files.end()) {
         absl::StatusOr<TriangleMesh> mesh = ReadMeshFile(*mesh_path, &textures);
-        if (!mesh.ok()) return absl::Status(mesh.status().code(), where + std::string(mesh.status().message()));
+        if (!mesh.ok())
+          return absl::Status(mesh.status().code(), where + std::string(mesh.status().message()));
         cached = mesh_files.emplace(*mesh_path, *std::move(mesh)).first;
       }
-      const Eigen::Affine3d link_from_mesh =
-          visual.link_from_visual * Eigen::Scaling(visual.scale);
-      if (absl::Status status = AppendMesh(cached->second, link_from_mesh.cast<float>(), &link.visual);
+      const Eigen::Affine3d link_from_mesh = visual.link_from_visual * Eigen::Scaling(visual.scale);
+      if (absl::Status status =
+              AppendMesh(cached->second, link_from_mesh.cast<float>(), &link.visual);
           !status.ok()) {
         return absl::InvalidArgumentError(where + std::string(status.message()));
       }
@@ -237,8 +243,8 @@ absl::StatusOr<JointAngles> MachineModel::Validate(const JointAngles& angles) co
             absl::StrCat("joint '", name, "' is fixed and takes no angle"));
       }
     }
-    return absl::InvalidArgumentError(absl::StrCat("unknown joint '", name,
-                                                   "' (actuated joints: ", JointNames(actuated_), ")"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("unknown joint '", name, "' (actuated joints: ", JointNames(actuated_), ")"));
   }
 
   JointAngles out;
@@ -302,14 +308,16 @@ std::vector<Eigen::Isometry3d> MachineModel::UpperFromLinks(const JointAngles& a
 
 Eigen::Isometry3d MachineModel::BaseFromUpper(double swing_rad) {
   Eigen::Isometry3d base_from_upper = Eigen::Isometry3d::Identity();
-  base_from_upper.linear() = Eigen::AngleAxisd(swing_rad, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  base_from_upper.linear() =
+      Eigen::AngleAxisd(swing_rad, Eigen::Vector3d::UnitZ()).toRotationMatrix();
   return base_from_upper;
 }
 
 JointAngles MachineModel::NeutralPose() const {
   JointAngles pose;
   for (const UrdfJoint& joint : actuated_) {
-    pose[joint.name] = joint.type == JointType::kContinuous ? 0.0 : 0.5 * (joint.lower + joint.upper);
+    pose[joint.name] =
+        joint.type == JointType::kContinuous ? 0.0 : 0.5 * (joint.lower + joint.upper);
   }
   for (const UrdfJoint& joint : passive_) pose[joint.name] = PassiveDefault(joint);
   return pose;

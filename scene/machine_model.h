@@ -32,7 +32,7 @@ struct UrdfJoint {
   std::string parent;
   std::string child;
   Eigen::Isometry3d parent_from_joint = Eigen::Isometry3d::Identity();  // <origin>
-  Eigen::Vector3d axis = Eigen::Vector3d::UnitX();                       // unit, in joint frame
+  Eigen::Vector3d axis = Eigen::Vector3d::UnitX();                      // unit, in joint frame
   double lower = 0.0;  // limits (radians or metres); only for revolute / prismatic
   double upper = 0.0;
 };

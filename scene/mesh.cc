@@ -87,8 +87,8 @@ Eigen::Vector3f ToEigen(const aiVector3D& v) { return {v.x, v.y, v.z}; }
 
 Eigen::Matrix4f ToEigen(const aiMatrix4x4& m) {
   Eigen::Matrix4f out;
-  out << m.a1, m.a2, m.a3, m.a4, m.b1, m.b2, m.b3, m.b4, m.c1, m.c2, m.c3, m.c4, m.d1, m.d2,
-      m.d3, m.d4;
+  out << m.a1, m.a2, m.a3, m.a4, m.b1, m.b2, m.b3, m.b4, m.c1, m.c2, m.c3, m.c4, m.d1, m.d2, m.d3,
+      m.d4;
   return out;
 }
 
@@ -101,8 +101,8 @@ absl::StatusOr<std::shared_ptr<const Texture>> DecodeEmbeddedTexture(const aiTex
                         const_cast<aiTexel*>(texture.pcData));
     bgr = cv::imdecode(bytes, cv::IMREAD_COLOR);
   } else {
-    const cv::Mat bgra(static_cast<int>(texture.mHeight), static_cast<int>(texture.mWidth),
-                       CV_8UC4, const_cast<aiTexel*>(texture.pcData));
+    const cv::Mat bgra(static_cast<int>(texture.mHeight), static_cast<int>(texture.mWidth), CV_8UC4,
+                       const_cast<aiTexel*>(texture.pcData));
     cv::cvtColor(bgra, bgr, cv::COLOR_BGRA2BGR);
   }
   if (bgr.empty()) return absl::InvalidArgumentError(absl::StrCat(what, ": cannot decode"));
@@ -156,7 +156,8 @@ TriangleMesh InflateMesh(const TriangleMesh& mesh, float margin, float weld_tole
   std::vector<float> corner_angles(3 * num_faces);
   for (size_t f = 0; f < num_faces; ++f) {
     const std::uint32_t* v = &out.indices[3 * f];
-    const Eigen::Vector3f cross = (positions[v[1]] - positions[v[0]]).cross(positions[v[2]] - positions[v[0]]);
+    const Eigen::Vector3f cross =
+        (positions[v[1]] - positions[v[0]]).cross(positions[v[2]] - positions[v[0]]);
     const float length = cross.norm();
     face_normals[f] = length > 0.0f ? Eigen::Vector3f(cross / length) : Eigen::Vector3f::Zero();
     for (int k = 0; k < 3; ++k) {
@@ -259,9 +260,9 @@ absl::Status AppendMesh(const TriangleMesh& part, const Eigen::Affine3f& to_from
     const double a = area_of(*mesh);
     const double b = area_of(part);
     if (a + b > 0.0) {
-      mesh->base_color = ((a * mesh->base_color.cast<double>() + b * part.base_color.cast<double>()) /
-                          (a + b))
-                             .cast<float>();
+      mesh->base_color =
+          ((a * mesh->base_color.cast<double>() + b * part.base_color.cast<double>()) / (a + b))
+              .cast<float>();
     }
   }
 
@@ -331,7 +332,8 @@ absl::StatusOr<TriangleMesh> ReadMeshFile(const std::filesystem::path& path,
   Assimp::Importer importer;
   // assimp turns Z_UP COLLADA files to Y-up by default; URDF meshes are in their link frame.
   importer.SetPropertyBool(AI_CONFIG_IMPORT_COLLADA_IGNORE_UP_DIRECTION, true);
-  importer.SetPropertyInteger(AI_CONFIG_PP_SBP_REMOVE, aiPrimitiveType_POINT | aiPrimitiveType_LINE);
+  importer.SetPropertyInteger(AI_CONFIG_PP_SBP_REMOVE,
+                              aiPrimitiveType_POINT | aiPrimitiveType_LINE);
   const aiScene* scene = importer.ReadFile(
       name, aiProcess_Triangulate | aiProcess_JoinIdenticalVertices | aiProcess_SortByPType);
   if (scene == nullptr || scene->mRootNode == nullptr) {
@@ -347,18 +349,22 @@ absl::StatusOr<TriangleMesh> ReadMeshFile(const std::filesystem::path& path,
     const aiMesh& source = *scene->mMeshes[m];
     TriangleMesh& part = parts[m];
     part.positions.reserve(source.mNumVertices);
-    for (unsigned v = 0; v < source.mNumVertices; ++v) part.positions.push_back(ToEigen(source.mVertices[v]));
+    for (unsigned v = 0; v < source.mNumVertices; ++v)
+      part.positions.push_back(ToEigen(source.mVertices[v]));
     if (source.HasNormals()) {
-      for (unsigned v = 0; v < source.mNumVertices; ++v) part.normals.push_back(ToEigen(source.mNormals[v]));
+      for (unsigned v = 0; v < source.mNumVertices; ++v)
+        part.normals.push_back(ToEigen(source.mNormals[v]));
     }
     for (unsigned f = 0; f < source.mNumFaces; ++f) {
       const aiFace& face = source.mFaces[f];
       if (face.mNumIndices != 3) continue;
-      part.indices.insert(part.indices.end(), {face.mIndices[0], face.mIndices[1], face.mIndices[2]});
+      part.indices.insert(part.indices.end(),
+                          {face.mIndices[0], face.mIndices[1], face.mIndices[2]});
     }
 
-    const aiMaterial* material =
-        source.mMaterialIndex < scene->mNumMaterials ? scene->mMaterials[source.mMaterialIndex] : nullptr;
+    const aiMaterial* material = source.mMaterialIndex < scene->mNumMaterials
+                                     ? scene->mMaterials[source.mMaterialIndex]
+                                     : nullptr;
     if (material == nullptr) continue;
     aiColor3D diffuse(0.6f, 0.6f, 0.6f);
     if (material->Get(AI_MATKEY_COLOR_DIFFUSE, diffuse) == AI_SUCCESS) {
@@ -366,8 +372,8 @@ absl::StatusOr<TriangleMesh> ReadMeshFile(const std::filesystem::path& path,
     }
     aiString texture_name;
     if (material->GetTexture(aiTextureType_DIFFUSE, 0, &texture_name) != AI_SUCCESS) continue;
-    const std::string what =
-        absl::StrCat(name, ": mesh '", source.mName.C_Str(), "' texture '", texture_name.C_Str(), "'");
+    const std::string what = absl::StrCat(name, ": mesh '", source.mName.C_Str(), "' texture '",
+                                          texture_name.C_Str(), "'");
     if (!source.HasTextureCoords(0)) {
       return absl::InvalidArgumentError(absl::StrCat(what, ": no texture coordinates"));
     }
@@ -377,7 +383,8 @@ absl::StatusOr<TriangleMesh> ReadMeshFile(const std::filesystem::path& path,
     if (const aiTexture* embedded = scene->GetEmbeddedTexture(texture_name.C_Str())) {
       auto& decoded = embedded_textures[embedded];
       if (!decoded) {
-        absl::StatusOr<std::shared_ptr<const Texture>> texture = DecodeEmbeddedTexture(*embedded, what);
+        absl::StatusOr<std::shared_ptr<const Texture>> texture =
+            DecodeEmbeddedTexture(*embedded, what);
         if (!texture.ok()) return texture.status();
         decoded = *std::move(texture);
       }
@@ -405,8 +412,8 @@ absl::StatusOr<TriangleMesh> ReadMeshFile(const std::filesystem::path& path,
           if (node.mMeshes[i] >= parts.size()) continue;
           status = AppendMesh(parts[node.mMeshes[i]], Eigen::Affine3f(file_from_node), &mesh);
           if (!status.ok()) {
-            status = absl::InvalidArgumentError(absl::StrCat(name, ": node '", node.mName.C_Str(),
-                                                             "': ", status.message()));
+            status = absl::InvalidArgumentError(
+                absl::StrCat(name, ": node '", node.mName.C_Str(), "': ", status.message()));
           }
         }
         for (unsigned c = 0; c < node.mNumChildren && status.ok(); ++c) {

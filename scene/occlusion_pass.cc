@@ -141,7 +141,7 @@ OcclusionStats RunOcclusionPass(const DomeCameraMap& map, RTCScene occluders,
       if (!flags[b]) continue;
       for (std::uint32_t i = bins.bin_start[b]; i < bins.bin_start[b + 1]; ++i) {
         const Eigen::Vector3f& dir = bins.direction[i];
-        const float dist = bins.distance[i];
+        const float dist = bins.ray_length[i];
         bool candidate = false;
         for (const Cone& cone : cones) {
           if (cone.contains_camera ||
@@ -170,16 +170,18 @@ OcclusionStats RunOcclusionPass(const DomeCameraMap& map, RTCScene occluders,
 void RunBruteForceOcclusion(const DomeMesh& dome, const DomeCameraMap& map,
                             const std::vector<Eigen::Vector3f>& triangles,
                             std::vector<CameraMask>* mask) {
+  (void)dome;
   *mask = map.static_mask;
-  const size_t n = dome.num_vertices();
   for (size_t c = 0; c < map.camera_centers.size(); ++c) {
-    const CameraMask bit = static_cast<CameraMask>(1u << c);
+    const Bins& bins = map.bins[c];
+    const CameraMask clear = static_cast<CameraMask>(~(1u << c));
     const Eigen::Vector3f origin = map.camera_centers[c];
+    const size_t n = bins.vertex.size();
+    // Each entry writes only its own vertex's byte for this camera: no two threads share one.
     tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1024), [&](const tbb::blocked_range<size_t>& r) {
-      for (size_t v = r.begin(); v != r.end(); ++v) {
-        if (!((*mask)[v] & bit)) continue;
-        // In camera-centred coordinates the ray runs from 0 to p.
-        const Eigen::Vector3f p = dome.positions[v] - origin;
+      for (size_t i = r.begin(); i != r.end(); ++i) {
+        // In camera-centred coordinates the ray runs from 0 to p (the same end as the fast pass).
+        const Eigen::Vector3f p = bins.direction[i] * (bins.ray_length[i] * (1.0f - 1e-4f));
         for (size_t t = 0; t + 2 < triangles.size(); t += 3) {
           const Eigen::Vector3f a = triangles[t] - origin;
           const Eigen::Vector3f b = triangles[t + 1] - origin;
@@ -189,14 +191,14 @@ void RunBruteForceOcclusion(const DomeMesh& dome, const DomeCameraMap& map,
           const float denom = p.dot(normal);
           if (denom == 0.0f) continue;
           const float s = a.dot(normal) / denom;
-          if (s <= 0.0f || s >= 1.0f) continue;  // the plane is not between camera and vertex
+          if (s <= 0.0f || s >= 1.0f) continue;  // the plane is not between camera and ray end
           const Eigen::Vector3f q = s * p;
           // Eq. 8-10: q is inside when the three edge tests share one sign.
           const float e0 = (b - a).cross(q - a).dot(normal);
           const float e1 = (cc - b).cross(q - b).dot(normal);
           const float e2 = (a - cc).cross(q - cc).dot(normal);
           if ((e0 >= 0 && e1 >= 0 && e2 >= 0) || (e0 <= 0 && e1 <= 0 && e2 <= 0)) {
-            (*mask)[v] &= static_cast<CameraMask>(~bit);
+            (*mask)[bins.vertex[i]] &= clear;
             break;
           }
         }

@@ -177,7 +177,8 @@ absl::StatusOr<Rig> ReadRig(const fs::path& path) {
     return absl::InvalidArgumentError(absl::StrCat(Where(path, machine), ": occluder_margin_m must be in [0, 2) m"));
 
   if (const YAML::Node dome = root["dome"]) {
-    if (auto s = Unknown(path, dome, {"ground_radius_m", "radius_m", "target_vertices", "ground_share", "outer_ratio"}, "dome"); !s.ok()) return s;
+    if (auto s = Unknown(path, dome, {"ground_radius_m", "radius_m", "target_vertices", "ground_share", "outer_ratio", "occlusion_below_ground_m"}, "dome"); !s.ok()) return s;
+    if (auto s = GetOptional(path, dome, "occlusion_below_ground_m", "dome", &rig.dome.occlusion_below_ground_m); !s.ok()) return s;
     if (auto s = GetOptional(path, dome, "ground_radius_m", "dome", &rig.dome.ground_radius_m); !s.ok()) return s;
     if (auto s = GetOptional(path, dome, "radius_m", "dome", &rig.dome.radius_m); !s.ok()) return s;
     if (auto s = GetOptional(path, dome, "target_vertices", "dome", &rig.dome.target_vertices); !s.ok()) return s;

@@ -29,7 +29,6 @@ class UrdfErrors {
   absl::Status Invalid(const std::string& where, const std::string& what) const {
     return absl::InvalidArgumentError(absl::StrCat(file_, ": ", where, ": ", what));
   }
-  const std::string& file() const { return file_; }
 
  private:
   std::string file_;
@@ -39,8 +38,8 @@ absl::StatusOr<double> ParseNumber(const UrdfErrors& errors, const std::string& 
                                    const char* attribute, const char* text) {
   double value = 0.0;
   if (!absl::SimpleAtod(text, &value) || !std::isfinite(value)) {
-    return errors.Invalid(where, absl::StrCat("attribute '", attribute, "' is not a finite number: '",
-                                              text, "'"));
+    return errors.Invalid(
+        where, absl::StrCat("attribute '", attribute, "' is not a finite number: '", text, "'"));
   }
   return value;
 }
@@ -53,7 +52,8 @@ absl::StatusOr<Eigen::Vector3d> ParseVector3(const UrdfErrors& errors, const std
   Eigen::Vector3d out;
   bool ok = parts.size() == 3;
   for (size_t i = 0; ok && i < 3; ++i) {
-    ok = absl::SimpleAtod(parts[i], &out[static_cast<int>(i)]) && std::isfinite(out[static_cast<int>(i)]);
+    ok = absl::SimpleAtod(parts[i], &out[static_cast<int>(i)]) &&
+         std::isfinite(out[static_cast<int>(i)]);
   }
   if (!ok) {
     return errors.Invalid(where, absl::StrCat("attribute '", attribute,
@@ -77,9 +77,11 @@ absl::StatusOr<Eigen::Isometry3d> ParseOrigin(const UrdfErrors& errors, const st
   const XMLElement* origin = parent->FirstChildElement("origin");
   if (origin == nullptr) return Eigen::Isometry3d::Identity();
   const std::string at = absl::StrCat(where, " <origin>");
-  absl::StatusOr<Eigen::Vector3d> xyz = OptionalVector3(errors, at, origin, "xyz", Eigen::Vector3d::Zero());
+  absl::StatusOr<Eigen::Vector3d> xyz =
+      OptionalVector3(errors, at, origin, "xyz", Eigen::Vector3d::Zero());
   if (!xyz.ok()) return xyz.status();
-  absl::StatusOr<Eigen::Vector3d> rpy = OptionalVector3(errors, at, origin, "rpy", Eigen::Vector3d::Zero());
+  absl::StatusOr<Eigen::Vector3d> rpy =
+      OptionalVector3(errors, at, origin, "rpy", Eigen::Vector3d::Zero());
   if (!rpy.ok()) return rpy.status();
   return calib::IsometryFromXyzRpy(*xyz, *rpy);
 }
@@ -101,13 +103,14 @@ absl::StatusOr<UrdfLink> ParseLink(const UrdfErrors& errors, const XMLElement* e
     if (mesh == nullptr) continue;  // boxes, cylinders, spheres: markers, not machine surface
     UrdfVisual out;
     const char* filename = mesh->Attribute("filename");
-    if (filename == nullptr || *filename == '\0') return errors.Invalid(at, "<mesh> has no filename");
+    if (filename == nullptr || *filename == '\0')
+      return errors.Invalid(at, "<mesh> has no filename");
     out.mesh_uri = filename;
     absl::StatusOr<Eigen::Isometry3d> origin = ParseOrigin(errors, at, visual);
     if (!origin.ok()) return origin.status();
     out.link_from_visual = *origin;
-    absl::StatusOr<Eigen::Vector3d> scale =
-        OptionalVector3(errors, absl::StrCat(at, " <mesh>"), mesh, "scale", Eigen::Vector3d::Ones());
+    absl::StatusOr<Eigen::Vector3d> scale = OptionalVector3(errors, absl::StrCat(at, " <mesh>"),
+                                                            mesh, "scale", Eigen::Vector3d::Ones());
     if (!scale.ok()) return scale.status();
     if (scale->cwiseAbs().minCoeff() == 0.0) {
       return errors.Invalid(at, "<mesh> scale has a zero component");
@@ -127,11 +130,10 @@ absl::StatusOr<UrdfJoint> ParseJoint(const UrdfErrors& errors, const XMLElement*
   joint.name = name;
   const std::string where = absl::StrCat("joint '", joint.name, "'");
 
-  static const std::map<std::string, JointType> kTypes = {
-      {"fixed", JointType::kFixed},
-      {"revolute", JointType::kRevolute},
-      {"continuous", JointType::kContinuous},
-      {"prismatic", JointType::kPrismatic}};
+  static const std::map<std::string, JointType> kTypes = {{"fixed", JointType::kFixed},
+                                                          {"revolute", JointType::kRevolute},
+                                                          {"continuous", JointType::kContinuous},
+                                                          {"prismatic", JointType::kPrismatic}};
   const char* type = element->Attribute("type");
   if (type == nullptr) return errors.Invalid(where, "has no type");
   auto it = kTypes.find(type);
@@ -158,9 +160,9 @@ absl::StatusOr<UrdfJoint> ParseJoint(const UrdfErrors& errors, const XMLElement*
 
   if (joint.type == JointType::kFixed) return joint;
 
-  absl::StatusOr<Eigen::Vector3d> axis = OptionalVector3(
-      errors, absl::StrCat(where, " <axis>"), element->FirstChildElement("axis"), "xyz",
-      Eigen::Vector3d::UnitX());
+  absl::StatusOr<Eigen::Vector3d> axis =
+      OptionalVector3(errors, absl::StrCat(where, " <axis>"), element->FirstChildElement("axis"),
+                      "xyz", Eigen::Vector3d::UnitX());
   if (!axis.ok()) return axis.status();
   if (axis->norm() < 1e-9) return errors.Invalid(where, "<axis> is zero");
   joint.axis = axis->normalized();
@@ -209,8 +211,9 @@ absl::Status CheckTree(const UrdfErrors& errors, const UrdfRobot& robot) {
     if (joint.parent == joint.child) return errors.Invalid(where, "connects a link to itself");
     auto [it, inserted] = parent_joint.emplace(joint.child, joint.name);
     if (!inserted) {
-      return errors.Invalid(where, absl::StrCat("link '", joint.child, "' is already the child of joint '",
-                                                it->second, "'"));
+      return errors.Invalid(where,
+                            absl::StrCat("link '", joint.child, "' is already the child of joint '",
+                                         it->second, "'"));
     }
     children.emplace(joint.parent, joint.child);
   }
@@ -219,9 +222,10 @@ absl::Status CheckTree(const UrdfErrors& errors, const UrdfRobot& robot) {
     if (!parent_joint.count(link.name)) roots.push_back(link.name);
   }
   if (roots.size() != 1) {
-    return errors.Invalid("<robot>", roots.empty() ? std::string("the joints form a cycle (no root link)")
-                                                   : absl::StrCat("more than one root link: ",
-                                                                  absl::StrJoin(roots, ", ")));
+    return errors.Invalid(
+        "<robot>", roots.empty()
+                       ? std::string("the joints form a cycle (no root link)")
+                       : absl::StrCat("more than one root link: ", absl::StrJoin(roots, ", ")));
   }
   std::set<std::string> reached;
   std::vector<std::string> stack = {roots.front()};
@@ -233,8 +237,10 @@ absl::Status CheckTree(const UrdfErrors& errors, const UrdfRobot& robot) {
     for (auto it = begin; it != end; ++it) stack.push_back(it->second);
   }
   if (reached.size() != links.size()) {
-    return errors.Invalid("<robot>", "the joints form a cycle: some links are not reachable from the "
-                                     "root link '" + roots.front() + "'");
+    return errors.Invalid("<robot>",
+                          "the joints form a cycle: some links are not reachable from the "
+                          "root link '" +
+                              roots.front() + "'");
   }
   return absl::OkStatus();
 }
@@ -295,23 +301,23 @@ absl::StatusOr<std::filesystem::path> ResolveMeshUri(
       if (std::filesystem::is_regular_file(candidate)) return candidate;
       searched.push_back(dir.string());
     }
-    return absl::NotFoundError(absl::StrCat("mesh URI '", uri, "': no package folder '", package,
-                                            "' holding '", relative.string(),
-                                            "' in the package dirs [", absl::StrJoin(searched, ", "),
-                                            "]"));
+    return absl::NotFoundError(absl::StrCat(
+        "mesh URI '", uri, "': no package folder '", package, "' holding '", relative.string(),
+        "' in the package dirs [", absl::StrJoin(searched, ", "), "]"));
   }
   std::filesystem::path file;
   if (absl::ConsumePrefix(&rest, kFile)) {
     file = std::string(rest);
   } else if (absl::StrContains(uri, "://")) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("mesh URI '", uri, "': only package://, file:// and plain paths are supported"));
+    return absl::InvalidArgumentError(absl::StrCat(
+        "mesh URI '", uri, "': only package://, file:// and plain paths are supported"));
   } else {
     file = uri;
   }
   if (file.is_relative()) file = urdf_dir / file;
   if (!std::filesystem::is_regular_file(file)) {
-    return absl::NotFoundError(absl::StrCat("mesh URI '", uri, "': file not found: ", file.string()));
+    return absl::NotFoundError(
+        absl::StrCat("mesh URI '", uri, "': file not found: ", file.string()));
   }
   return file;
 }

@@ -3,6 +3,7 @@ add_library(excaview_sim
   site.cc
   simulator.cc
   sim_rig.cc
+  fidelity.cc
 )
 target_include_directories(excaview_sim PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(excaview_sim PRIVATE

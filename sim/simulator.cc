@@ -56,11 +56,27 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const scene::Rig& r
   sim->machine_ = std::make_unique<scene::MachineModel>(std::move(*machine));
   sim->machine_scenes_ = std::make_unique<scene::MachineScenes>(sim->device_, *sim->machine_);
   sim->site_ = std::make_unique<Site>(sim->device_, std::move(site));
+  // The arm is whatever moves relative to the upper structure when a joint other than the
+  // swing moves: found by moving each such joint across its range, so no link names are needed.
+  const scene::MachineModel& m = *sim->machine_;
+  const scene::JointAngles neutral = m.NeutralPose();
+  const std::vector<Eigen::Isometry3d> rest = m.UpperFromLinks(neutral);
+  sim->arm_links_.assign(rest.size(), false);
+  for (const scene::UrdfJoint& joint : m.actuated_joints()) {
+    if (joint.name == m.swing_joint()) continue;
+    scene::JointAngles moved = neutral;
+    moved[joint.name] = joint.lower + 0.25 * (joint.upper - joint.lower);
+    const std::vector<Eigen::Isometry3d> posed = m.UpperFromLinks(moved);
+    for (size_t i = 0; i < rest.size(); ++i) {
+      if (!posed[i].isApprox(rest[i], 1e-9)) sim->arm_links_[i] = true;
+    }
+  }
   if (auto s = sim->device_->TakeError(); !s.ok()) return s;
   return sim;
 }
 
-absl::StatusOr<Simulator::PosedScene> Simulator::Pose(const scene::JointAngles& angles, bool with_machine) const {
+absl::StatusOr<Simulator::PosedScene> Simulator::Pose(const scene::JointAngles& angles,
+                                                      MachineVisibility visibility) const {
   auto valid = machine_->Validate(angles);
   if (!valid.ok()) return valid.status();
   PosedScene posed;
@@ -69,10 +85,13 @@ absl::StatusOr<Simulator::PosedScene> Simulator::Pose(const scene::JointAngles& 
   for (const Eigen::Isometry3d& t : machine_->UpperFromLinks(*valid)) posed.base_from_links.push_back(base_from_upper * t);
   std::vector<scene::EmbreeDevice::Instance> instances = {{site_->scene(), Eigen::Isometry3d::Identity()}};
   posed.instance_link = {-1};
-  if (with_machine) {
+  if (visibility != MachineVisibility::kInvisible) {
     const auto visual = scene::MachineScenes::Representation::kVisual;
-    for (const auto& inst : machine_scenes_->Instances(posed.base_from_links, visual, false)) instances.push_back(inst);
-    for (int link : machine_scenes_->InstanceLinks(visual, false)) posed.instance_link.push_back(link);
+    for (int link : machine_scenes_->InstanceLinks(visual, false)) {
+      if (visibility == MachineVisibility::kArmInvisible && arm_links_[link]) continue;
+      instances.push_back({machine_scenes_->links()[link].visual.get(), posed.base_from_links[link]});
+      posed.instance_link.push_back(link);
+    }
   }
   posed.scene = device_->MakeInstanceScene(instances);
   return posed;
@@ -131,10 +150,11 @@ Eigen::Vector3f Simulator::Trace(const PosedScene& posed, const Eigen::Vector3f&
   return (albedo * Site::Lighting(n) * 255.0f).cwiseMin(255.0f);
 }
 
-absl::StatusOr<cv::Mat> Simulator::RenderCamera(int camera, const scene::JointAngles& angles, bool machine_visible) const {
+absl::StatusOr<cv::Mat> Simulator::RenderCamera(int camera, const scene::JointAngles& angles,
+                                                MachineVisibility visibility) const {
   if (camera < 0 || camera >= static_cast<int>(rig_.cameras.size()))
     return absl::OutOfRangeError(absl::StrCat("no camera ", camera, " in the rig (", rig_.cameras.size(), " cameras)"));
-  auto posed = Pose(angles, machine_visible);
+  auto posed = Pose(angles, visibility);
   if (!posed.ok()) return posed.status();
   const scene::RigCamera& cam = rig_.cameras[camera];
   const Eigen::Isometry3d base_from_cam = scene::MachineModel::BaseFromUpper(posed->swing) * cam.upper_from_cam;
@@ -164,10 +184,11 @@ absl::StatusOr<cv::Mat> Simulator::RenderCamera(int camera, const scene::JointAn
   return image;
 }
 
-absl::StatusOr<std::vector<cv::Mat>> Simulator::RenderCameras(const scene::JointAngles& angles, bool machine_visible) const {
+absl::StatusOr<std::vector<cv::Mat>> Simulator::RenderCameras(const scene::JointAngles& angles,
+                                                              MachineVisibility visibility) const {
   std::vector<cv::Mat> images;
   for (size_t c = 0; c < rig_.cameras.size(); ++c) {
-    auto image = RenderCamera(static_cast<int>(c), angles, machine_visible);
+    auto image = RenderCamera(static_cast<int>(c), angles, visibility);
     if (!image.ok()) return image.status();
     images.push_back(std::move(*image));
   }
@@ -177,7 +198,7 @@ absl::StatusOr<std::vector<cv::Mat>> Simulator::RenderCameras(const scene::Joint
 absl::StatusOr<cv::Mat> Simulator::RenderTruth(const scene::VirtualCamera& view, const scene::JointAngles& angles,
                                                bool with_machine, cv::Mat* labels) const {
   if (auto s = view.Validate(); !s.ok()) return s;
-  auto posed = Pose(angles, with_machine);
+  auto posed = Pose(angles, with_machine ? MachineVisibility::kVisible : MachineVisibility::kInvisible);
   if (!posed.ok()) return posed.status();
   const Eigen::Isometry3d base_from_view =
       view.frame == scene::ViewFrame::kBase ? view.parent_from_view

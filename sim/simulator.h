@@ -30,6 +30,13 @@ enum class TruthLabel : std::uint8_t {
   kMachine = 5,   // any link of the machine
 };
 
+// What of the machine the simulated cameras see.
+enum class MachineVisibility {
+  kVisible,
+  kInvisible,     // the whole machine: what unobstructed cameras would see
+  kArmInvisible,  // only the links the arm joints move (boom, arm, bucket) are invisible
+};
+
 // A digging cycle: reach out, dig in the pit, curl, lift, swing to the truck, dump, swing back.
 // Smooth (cosine-eased) between key poses; periodic with period kPeriodS.
 struct DiggingCycle {
@@ -47,9 +54,12 @@ class Simulator {
   // machine at `angles`. With `machine_visible` false the machine is invisible to the camera:
   // what an unobstructed camera would see, the reference for arm removal.
   absl::StatusOr<cv::Mat> RenderCamera(int camera, const scene::JointAngles& angles,
-                                       bool machine_visible = true) const;
-  absl::StatusOr<std::vector<cv::Mat>> RenderCameras(const scene::JointAngles& angles,
-                                                     bool machine_visible = true) const;
+                                       MachineVisibility visibility = MachineVisibility::kVisible) const;
+  absl::StatusOr<std::vector<cv::Mat>> RenderCameras(
+      const scene::JointAngles& angles, MachineVisibility visibility = MachineVisibility::kVisible) const;
+
+  // Links moved relative to the upper structure by a joint other than the swing: the arm.
+  const std::vector<bool>& arm_links() const { return arm_links_; }
 
   // The true view of the site from a virtual camera, with or without the machine. `labels`
   // (optional) receives a CV_8U TruthLabel per pixel.
@@ -68,7 +78,7 @@ class Simulator {
     std::vector<Eigen::Isometry3d> base_from_links;
     double swing = 0.0;
   };
-  absl::StatusOr<PosedScene> Pose(const scene::JointAngles& angles, bool with_machine) const;
+  absl::StatusOr<PosedScene> Pose(const scene::JointAngles& angles, MachineVisibility visibility) const;
   // Traces one ray (base frame); returns colour and label. `spread_rad` is the angle one pixel
   // subtends (0 for orthographic rays, which use `ortho_footprint_m`).
   Eigen::Vector3f Trace(const PosedScene& posed, const Eigen::Vector3f& origin, const Eigen::Vector3f& dir,
@@ -79,6 +89,7 @@ class Simulator {
   std::unique_ptr<scene::MachineModel> machine_;
   std::unique_ptr<scene::MachineScenes> machine_scenes_;
   std::unique_ptr<Site> site_;
+  std::vector<bool> arm_links_;
 };
 
 }  // namespace excaview::sim

@@ -167,7 +167,8 @@ absl::Status Run(int argc, char** argv) {
       return absl::OkStatus();
     }
     std::fprintf(stderr, "simulating %zu cameras at t=%.2f s ...\n", rig->cameras.size(), *time);
-    auto rendered = simulator->RenderCameras(angles, !args.Has("sim-no-machine"));
+    auto rendered = simulator->RenderCameras(
+        angles, args.Has("sim-no-machine") ? sim::MachineVisibility::kInvisible : sim::MachineVisibility::kVisible);
     if (!rendered.ok()) return rendered.status();
     images = std::move(*rendered);
     if (args.Has("save-cameras")) {

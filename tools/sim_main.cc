@@ -66,7 +66,8 @@ absl::Status Run(int argc, char** argv) {
     fs::create_directories(dir, ec);
     for (size_t c = 0; c < rig->cameras.size(); ++c) {
       std::fprintf(stderr, "[%zu/%zu] camera %s ...\n", c + 1, rig->cameras.size(), rig->cameras[c].id.c_str());
-      auto image = (*simulator)->RenderCamera(static_cast<int>(c), angles, !args.Has("no-machine"));
+      auto image = (*simulator)->RenderCamera(
+          static_cast<int>(c), angles, args.Has("no-machine") ? sim::MachineVisibility::kInvisible : sim::MachineVisibility::kVisible);
       if (!image.ok()) return image.status();
       if (auto s = scene::WriteImage(dir / (rig->cameras[c].id + ".jpg"), *image, 92); !s.ok()) return s;
     }

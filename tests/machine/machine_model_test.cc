@@ -1,3 +1,5 @@
+#include "scene/machine_model.h"
+
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -5,15 +7,14 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
-#include "scene/machine_model.h"
 #include "test_util.h"
 
 namespace excaview::scene {
 namespace {
 
 using ::testing::ElementsAre;
-using ::testing::HasSubstr;
 using testing::FirstHit;
+using ::testing::HasSubstr;
 using testing::ScratchDir;
 using testing::WriteFile;
 using testing::Zx200Urdf;
@@ -39,11 +40,13 @@ class Zx200 : public ::testing::Test {
     EXPECT_GE(index, 0) << name;
     return model_->links()[index];
   }
-  static Eigen::Isometry3d UpperFrom(const std::vector<Eigen::Isometry3d>& frames, const std::string& name) {
+  static Eigen::Isometry3d UpperFrom(const std::vector<Eigen::Isometry3d>& frames,
+                                     const std::string& name) {
     return frames[model_->LinkIndex(name)];
   }
   static JointAngles Pose(double swing, double boom, double arm, double bucket) {
-    return {{"swing_joint", swing}, {"boom_joint", boom}, {"arm_joint", arm}, {"bucket_joint", bucket}};
+    return {
+        {"swing_joint", swing}, {"boom_joint", boom}, {"arm_joint", arm}, {"bucket_joint", bucket}};
   }
 
   static MachineModel* model_;
@@ -131,18 +134,21 @@ TEST_F(Zx200, SwingTurnsTheCrawlerInUpperButNotTheArm) {
   const std::vector<Eigen::Isometry3d> straight = model_->UpperFromLinks(Pose(0.0, -0.5, 1.5, 1.0));
   const double swing = 0.8;
   const std::vector<Eigen::Isometry3d> turned = model_->UpperFromLinks(Pose(swing, -0.5, 1.5, 1.0));
-  for (const char* name : {"body_link", "boom_link", "arm_link", "bucket_link", "bucket_end_link"}) {
+  for (const char* name :
+       {"body_link", "boom_link", "arm_link", "bucket_link", "bucket_end_link"}) {
     EXPECT_TRUE(UpperFrom(turned, name).isApprox(UpperFrom(straight, name), 1e-12)) << name;
   }
   // The crawler turns by -swing about the axis in upper, and stays put in base.
   for (const char* name : {"base_link", "track_link"}) {
-    const Eigen::Isometry3d expected = MachineModel::BaseFromUpper(-swing) * UpperFrom(straight, name);
+    const Eigen::Isometry3d expected =
+        MachineModel::BaseFromUpper(-swing) * UpperFrom(straight, name);
     EXPECT_TRUE(UpperFrom(turned, name).isApprox(expected, 1e-12)) << name;
     const Eigen::Isometry3d in_base = MachineModel::BaseFromUpper(swing) * UpperFrom(turned, name);
     EXPECT_TRUE(in_base.isApprox(UpperFrom(straight, name), 1e-12)) << name;
   }
   // In base, a quarter turn to the left (+z) swings the bucket tip from +x to +y.
-  const std::vector<Eigen::Isometry3d> left = model_->UpperFromLinks(Pose(M_PI / 2, -0.5, 1.5, 1.0));
+  const std::vector<Eigen::Isometry3d> left =
+      model_->UpperFromLinks(Pose(M_PI / 2, -0.5, 1.5, 1.0));
   const Eigen::Vector3d tip_front = UpperFrom(straight, "bucket_end_link").translation();
   const Eigen::Vector3d tip_left =
       (MachineModel::BaseFromUpper(M_PI / 2) * UpperFrom(left, "bucket_end_link")).translation();
@@ -169,9 +175,11 @@ TEST_F(Zx200, PivotDistancesMatchTheLinkLengths) {
 TEST_F(Zx200, PivotsFollowThePlanarChain) {
   auto rotate = [](double pitch, double x, double z) {
     // A rotation about +y by `pitch` maps (x, z) to (x cos + z sin, -x sin + z cos).
-    return Eigen::Vector2d(x * std::cos(pitch) + z * std::sin(pitch), -x * std::sin(pitch) + z * std::cos(pitch));
+    return Eigen::Vector2d(x * std::cos(pitch) + z * std::sin(pitch),
+                           -x * std::sin(pitch) + z * std::cos(pitch));
   };
-  for (const JointAngles& pose : {model_->NeutralPose(), Pose(0.0, -1.0, 1.0, 0.0), Pose(0.0, -0.2, 2.5, 2.0)}) {
+  for (const JointAngles& pose :
+       {model_->NeutralPose(), Pose(0.0, -1.0, 1.0, 0.0), Pose(0.0, -0.2, 2.5, 2.0)}) {
     const double boom = 32.0357 * M_PI / 180.0 + pose.at("boom_joint");
     const double arm = boom + 16.9707 * M_PI / 180.0 + pose.at("arm_joint");
     const double bucket = arm - 9.20083 * M_PI / 180.0 + pose.at("bucket_joint");
@@ -187,7 +195,8 @@ TEST_F(Zx200, PivotsFollowThePlanarChain) {
       return Eigen::Vector2d(p.x(), p.z());
     };
     EXPECT_TRUE(side("arm_link").isApprox(arm_pivot, 1e-9)) << side("arm_link").transpose();
-    EXPECT_TRUE(side("bucket_link").isApprox(bucket_pivot, 1e-9)) << side("bucket_link").transpose();
+    EXPECT_TRUE(side("bucket_link").isApprox(bucket_pivot, 1e-9))
+        << side("bucket_link").transpose();
     EXPECT_TRUE(side("bucket_end_link").isApprox(tip, 1e-9)) << side("bucket_end_link").transpose();
   }
 }
@@ -196,7 +205,8 @@ TEST_F(Zx200, ArmReachesForwardWhenDigging) {
   // Boom lowered, arm reaching out, bucket curled in: everything ahead of the cab (+x).
   const std::vector<Eigen::Isometry3d> frames = model_->UpperFromLinks(Pose(0.0, -0.3, 1.0, 0.8));
   for (const char* name : {"boom_link", "arm_link", "bucket_link"}) {
-    const Eigen::AlignedBox3d box = Link(name).visual.Bounds().cast<double>().transformed(UpperFrom(frames, name));
+    const Eigen::AlignedBox3d box =
+        Link(name).visual.Bounds().cast<double>().transformed(UpperFrom(frames, name));
     EXPECT_GT(box.center().x(), 1.5) << name;
     EXPECT_LT(std::abs(box.center().y()), 0.5) << name;
   }
@@ -214,7 +224,8 @@ TEST_F(Zx200, PrintsLinkBoundsAtTheNeutralPose) {
     if (link.visual.empty()) continue;
     const Eigen::AlignedBox3d box = link.visual.Bounds().cast<double>().transformed(frames[i]);
     std::printf("%-12s base x %6.2f..%6.2f  y %6.2f..%6.2f  z %6.2f..%6.2f\n", link.name.c_str(),
-                box.min().x(), box.max().x(), box.min().y(), box.max().y(), box.min().z(), box.max().z());
+                box.min().x(), box.max().x(), box.min().y(), box.max().y(), box.min().z(),
+                box.max().z());
     EXPECT_GE(box.min().z(), -1e-5) << link.name;  // nothing under the ground at the neutral pose
   }
   const Eigen::Vector3d t = model_->base_from_root().translation();
@@ -300,9 +311,10 @@ Enclosure MeasureEnclosure(const MachineLink& link, float margin, int samples) {
     float a = unit(random), b = unit(random);
     if (a + b > 1.0f) a = 1.0f - a, b = 1.0f - b;
     const Eigen::Vector3f& p0 = link.visual.positions[tri[0]];
-    const Eigen::Vector3f target = p0 + a * (link.visual.positions[tri[1]] - p0) +
-                                   b * (link.visual.positions[tri[2]] - p0);
-    const Eigen::Vector3f direction = Eigen::Vector3f(gauss(random), gauss(random), gauss(random)).normalized();
+    const Eigen::Vector3f target =
+        p0 + a * (link.visual.positions[tri[1]] - p0) + b * (link.visual.positions[tri[2]] - p0);
+    const Eigen::Vector3f direction =
+        Eigen::Vector3f(gauss(random), gauss(random), gauss(random)).normalized();
     const Eigen::Vector3f origin = target - 20.0f * direction;
     const float visual_hit = FirstHit(link.visual, origin, direction);
     if (!std::isfinite(visual_hit)) continue;  // slipped past the sampled triangle's edge
@@ -387,7 +399,8 @@ TEST(MachineModel, FindsTheUrdfsOwnPackageAndAppliesVisualTransforms) {
   // A package folder laid out as ROS does, outside any package dir the caller names: the mesh
   // still resolves through the URDF's own package. The visual is scaled and moved.
   const std::filesystem::path dir = ScratchDir();
-  const std::filesystem::path meshes = std::filesystem::path(EXCAVIEW_ASSETS_DIR) / "zx200_description/meshes";
+  const std::filesystem::path meshes =
+      std::filesystem::path(EXCAVIEW_ASSETS_DIR) / "zx200_description/meshes";
   std::filesystem::create_directories(dir / "my_pkg/meshes");
   std::filesystem::copy_file(meshes / "zx200-bucket.dae", dir / "my_pkg/meshes/bucket.dae");
   std::filesystem::copy_file(meshes / "bake.png", dir / "my_pkg/meshes/bake.png");

@@ -1,28 +1,31 @@
+#include "scene/mesh.h"
+
+#include <algorithm>
 #include <cmath>
+#include <map>
 #include <random>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
-#include "scene/mesh.h"
 #include "test_util.h"
 
 namespace excaview::scene {
 namespace {
 
-using ::testing::HasSubstr;
 using testing::Crossings;
 using testing::DistanceToMesh;
 using testing::FirstHit;
+using ::testing::HasSubstr;
 
 // A unit cube centred on the origin, outward winding. With `split_faces` every face has its own
 // four vertices, as a mesh with per-face UVs or normals has: the weld must join them again.
 TriangleMesh UnitCube(bool split_faces) {
   TriangleMesh mesh;
   // Each face: outward normal axis, and two in-plane axes with u x v = normal.
-  const Eigen::Vector3f normals[6] = {Eigen::Vector3f::UnitX(),  -Eigen::Vector3f::UnitX(),
-                                      Eigen::Vector3f::UnitY(),  -Eigen::Vector3f::UnitY(),
-                                      Eigen::Vector3f::UnitZ(),  -Eigen::Vector3f::UnitZ()};
+  const Eigen::Vector3f normals[6] = {Eigen::Vector3f::UnitX(), -Eigen::Vector3f::UnitX(),
+                                      Eigen::Vector3f::UnitY(), -Eigen::Vector3f::UnitY(),
+                                      Eigen::Vector3f::UnitZ(), -Eigen::Vector3f::UnitZ()};
   for (const Eigen::Vector3f& n : normals) {
     const Eigen::Vector3f u = n.unitOrthogonal();
     const Eigen::Vector3f v = n.cross(u);
@@ -37,7 +40,8 @@ TriangleMesh UnitCube(bool split_faces) {
     std::vector<Eigen::Vector3f> unique;
     for (std::uint32_t& index : mesh.indices) {
       const Eigen::Vector3f p = mesh.positions[index];
-      auto it = std::find_if(unique.begin(), unique.end(), [&p](const Eigen::Vector3f& q) { return q == p; });
+      auto it = std::find_if(unique.begin(), unique.end(),
+                             [&p](const Eigen::Vector3f& q) { return q == p; });
       if (it == unique.end()) it = unique.insert(unique.end(), p);
       index = static_cast<std::uint32_t>(it - unique.begin());
     }
@@ -50,17 +54,18 @@ TriangleMesh UnitCube(bool split_faces) {
 TriangleMesh UnitSphere(int levels) {
   const float t = (1.0f + std::sqrt(5.0f)) / 2.0f;
   TriangleMesh mesh;
-  mesh.positions = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0}, {0, -1, t}, {0, 1, t},
-                    {0, -1, -t}, {0, 1, -t}, {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
-  mesh.indices = {0, 11, 5, 0, 5, 1, 0, 1, 7, 0, 7, 10, 0, 10, 11, 1, 5, 9, 5, 11, 4, 11, 10, 2,
-                  10, 7, 6, 7, 1, 8, 3, 9, 4, 3, 4, 2, 3, 2, 6, 3, 6, 8, 3, 8, 9, 4, 9, 5,
-                  2, 4, 11, 6, 2, 10, 8, 6, 7, 9, 8, 1};
+  mesh.positions = {{-1, t, 0},  {1, t, 0},  {-1, -t, 0}, {1, -t, 0}, {0, -1, t},  {0, 1, t},
+                    {0, -1, -t}, {0, 1, -t}, {t, 0, -1},  {t, 0, 1},  {-t, 0, -1}, {-t, 0, 1}};
+  mesh.indices = {0, 11, 5,  0, 5,  1, 0, 1, 7, 0, 7,  10, 0, 10, 11, 1, 5, 9, 5, 11,
+                  4, 11, 10, 2, 10, 7, 6, 7, 1, 8, 3,  9,  4, 3,  4,  2, 3, 2, 6, 3,
+                  6, 8,  3,  8, 9,  4, 9, 5, 2, 4, 11, 6,  2, 10, 8,  6, 7, 9, 8, 1};
   for (Eigen::Vector3f& p : mesh.positions) p.normalize();
   for (int level = 0; level < levels; ++level) {
     std::map<std::pair<std::uint32_t, std::uint32_t>, std::uint32_t> midpoints;
     auto midpoint = [&](std::uint32_t a, std::uint32_t b) {
       auto key = std::minmax(a, b);
-      auto [it, inserted] = midpoints.emplace(key, static_cast<std::uint32_t>(mesh.positions.size()));
+      auto [it, inserted] =
+          midpoints.emplace(key, static_cast<std::uint32_t>(mesh.positions.size()));
       if (inserted) mesh.positions.push_back((mesh.positions[a] + mesh.positions[b]).normalized());
       return it->second;
     };
@@ -131,7 +136,8 @@ TEST(InflateMesh, SphereEnclosesTheOriginalWithTheMargin) {
   std::mt19937 random(3);
   std::normal_distribution<float> gauss;
   for (int i = 0; i < 20; ++i) {
-    const Eigen::Vector3f direction = Eigen::Vector3f(gauss(random), gauss(random), gauss(random)).normalized();
+    const Eigen::Vector3f direction =
+        Eigen::Vector3f(gauss(random), gauss(random), gauss(random)).normalized();
     const float gap = FirstHit(inflated, Eigen::Vector3f::Zero(), direction) -
                       FirstHit(sphere, Eigen::Vector3f::Zero(), direction);
     EXPECT_GT(gap, 0.97f * kMargin) << direction.transpose();
@@ -165,7 +171,8 @@ TEST(AppendMesh, RefusesToMixTextures) {
 }
 
 TEST(ReadMeshFile, Zx200ArmInItsLinkFrameWithTexture) {
-  const std::filesystem::path meshes = std::filesystem::path(EXCAVIEW_ASSETS_DIR) / "zx200_description/meshes";
+  const std::filesystem::path meshes =
+      std::filesystem::path(EXCAVIEW_ASSETS_DIR) / "zx200_description/meshes";
   TextureCache textures;
   absl::StatusOr<TriangleMesh> arm = ReadMeshFile(meshes / "zx200-arm.dae", &textures);
   ASSERT_TRUE(arm.ok()) << arm.status();

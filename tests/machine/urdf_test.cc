@@ -46,11 +46,16 @@ TEST(ReadUrdf, Zx200HasTheDocumentedChainAndLimits) {
   };
   const Expected expected[] = {
       {"base_joint", JointType::kFixed, "base_link", "track_link", Eigen::Vector3d::UnitX(), 0, 0},
-      {"swing_joint", JointType::kContinuous, "track_link", "body_link", Eigen::Vector3d::UnitZ(), 0, 0},
-      {"boom_joint", JointType::kRevolute, "body_link", "boom_link", Eigen::Vector3d::UnitY(), -1.137, -0.1},
-      {"arm_joint", JointType::kRevolute, "boom_link", "arm_link", Eigen::Vector3d::UnitY(), 0.594, 2.687},
-      {"bucket_joint", JointType::kRevolute, "arm_link", "bucket_link", Eigen::Vector3d::UnitY(), -0.622, 2.372},
-      {"bucket_end_joint", JointType::kRevolute, "bucket_link", "bucket_end_link", Eigen::Vector3d::UnitX(), -3.14, 3.14},
+      {"swing_joint", JointType::kContinuous, "track_link", "body_link", Eigen::Vector3d::UnitZ(),
+       0, 0},
+      {"boom_joint", JointType::kRevolute, "body_link", "boom_link", Eigen::Vector3d::UnitY(),
+       -1.137, -0.1},
+      {"arm_joint", JointType::kRevolute, "boom_link", "arm_link", Eigen::Vector3d::UnitY(), 0.594,
+       2.687},
+      {"bucket_joint", JointType::kRevolute, "arm_link", "bucket_link", Eigen::Vector3d::UnitY(),
+       -0.622, 2.372},
+      {"bucket_end_joint", JointType::kRevolute, "bucket_link", "bucket_end_link",
+       Eigen::Vector3d::UnitX(), -3.14, 3.14},
   };
   for (const Expected& e : expected) {
     SCOPED_TRACE(e.name);
@@ -66,13 +71,15 @@ TEST(ReadUrdf, Zx200HasTheDocumentedChainAndLimits) {
 
   // Origins: the boom pivot sits 0.837 m above the swing joint and is pitched by 32.0357 deg.
   const UrdfJoint* boom = FindJoint(*robot, "boom_joint");
-  EXPECT_TRUE(boom->parent_from_joint.translation().isApprox(Eigen::Vector3d(0.22767, -0.040187, 0.83669)));
+  EXPECT_TRUE(
+      boom->parent_from_joint.translation().isApprox(Eigen::Vector3d(0.22767, -0.040187, 0.83669)));
   const Eigen::AngleAxisd boom_pitch(boom->parent_from_joint.linear());
   EXPECT_NEAR(boom_pitch.angle(), 32.0357 * M_PI / 180.0, 1e-8);
   EXPECT_TRUE(boom_pitch.axis().isApprox(Eigen::Vector3d::UnitY()));
   const UrdfJoint* bucket = FindJoint(*robot, "bucket_joint");
   // A negative pitch: rotation about -y.
-  EXPECT_NEAR(Eigen::AngleAxisd(bucket->parent_from_joint.linear()).angle(), 9.20083 * M_PI / 180.0, 1e-8);
+  EXPECT_NEAR(Eigen::AngleAxisd(bucket->parent_from_joint.linear()).angle(), 9.20083 * M_PI / 180.0,
+              1e-8);
   EXPECT_LT(Eigen::AngleAxisd(bucket->parent_from_joint.linear()).axis().y(), 0.0);
 
   // Mesh visuals: five links carry one each; base_link has none, the tip only a box.
@@ -91,7 +98,8 @@ std::string TwoLinkUrdf(const std::string& joint, const std::string& extra = "")
 <robot name="test">
   <link name="a"/>
   <link name="b"/>
-  )" + extra + "\n  " + joint + "\n</robot>\n";
+  )" + extra +
+         "\n  " + joint + "\n</robot>\n";
 }
 
 absl::Status ReadText(const std::string& text) {
@@ -124,7 +132,8 @@ TEST(ReadUrdf, ParsesVisualOriginScaleAndNormalisesAxis) {
   EXPECT_TRUE(visual.scale.isApprox(Eigen::Vector3d::Constant(0.001)));
   EXPECT_TRUE(visual.link_from_visual.translation().isApprox(Eigen::Vector3d(1, 2, 3)));
   // yaw 90 deg: x goes to y.
-  EXPECT_TRUE((visual.link_from_visual.linear() * Eigen::Vector3d::UnitX()).isApprox(Eigen::Vector3d::UnitY()));
+  EXPECT_TRUE((visual.link_from_visual.linear() * Eigen::Vector3d::UnitX())
+                  .isApprox(Eigen::Vector3d::UnitY()));
   const UrdfJoint& joint = robot->joints[0];
   EXPECT_EQ(joint.type, JointType::kPrismatic);
   EXPECT_TRUE(joint.axis.isApprox(Eigen::Vector3d(0, 0.6, 0.8)));
@@ -153,7 +162,8 @@ TEST_P(ReadUrdfErrors, NameTheFileAndTheProblem) {
   EXPECT_THAT(status.message(), HasSubstr(GetParam().message));
 }
 
-const std::string kRevolute = R"(<joint name="j" type="revolute"><parent link="a"/><child link="b"/>)";
+const std::string kRevolute =
+    R"(<joint name="j" type="revolute"><parent link="a"/><child link="b"/>)";
 
 INSTANTIATE_TEST_SUITE_P(
     Cases, ReadUrdfErrors,
@@ -164,34 +174,43 @@ INSTANTIATE_TEST_SUITE_P(
                 TwoLinkUrdf(R"(<joint name="j" type="fixed"><child link="b"/></joint>)"),
                 "joint 'j': has no <parent"},
         BadUrdf{"UnknownLink",
-                TwoLinkUrdf(R"(<joint name="j" type="fixed"><parent link="a"/><child link="c"/></joint>)"),
+                TwoLinkUrdf(
+                    R"(<joint name="j" type="fixed"><parent link="a"/><child link="c"/></joint>)"),
                 "joint 'j': references unknown link 'c'"},
         BadUrdf{"RevoluteWithoutLimit", TwoLinkUrdf(kRevolute + "</joint>"),
                 "joint 'j': a revolute or prismatic joint needs a <limit>"},
-        BadUrdf{"MalformedLimit", TwoLinkUrdf(kRevolute + R"(<limit lower="-1x" upper="1"/></joint>)"),
+        BadUrdf{"MalformedLimit",
+                TwoLinkUrdf(kRevolute + R"(<limit lower="-1x" upper="1"/></joint>)"),
                 "'lower' is not a finite number: '-1x'"},
         BadUrdf{"NanLimit", TwoLinkUrdf(kRevolute + R"(<limit lower="nan" upper="1"/></joint>)"),
                 "'lower' is not a finite number"},
-        BadUrdf{"LimitsReversed", TwoLinkUrdf(kRevolute + R"(<limit lower="1" upper="-1"/></joint>)"),
+        BadUrdf{"LimitsReversed",
+                TwoLinkUrdf(kRevolute + R"(<limit lower="1" upper="-1"/></joint>)"),
                 "lower 1 is above upper -1"},
-        BadUrdf{"MalformedOrigin",
-                TwoLinkUrdf(kRevolute + R"(<origin xyz="1 2"/><limit lower="0" upper="1"/></joint>)"),
-                "'xyz' must be three finite numbers, got '1 2'"},
-        BadUrdf{"ZeroAxis",
-                TwoLinkUrdf(kRevolute + R"(<axis xyz="0 0 0"/><limit lower="0" upper="1"/></joint>)"),
-                "joint 'j': <axis> is zero"},
-        BadUrdf{"UnsupportedType",
-                TwoLinkUrdf(R"(<joint name="j" type="floating"><parent link="a"/><child link="b"/></joint>)"),
-                "type 'floating' is not supported"},
-        BadUrdf{"TwoParents",
-                TwoLinkUrdf(R"(<joint name="j" type="fixed"><parent link="a"/><child link="b"/></joint>
+        BadUrdf{
+            "MalformedOrigin",
+            TwoLinkUrdf(kRevolute + R"(<origin xyz="1 2"/><limit lower="0" upper="1"/></joint>)"),
+            "'xyz' must be three finite numbers, got '1 2'"},
+        BadUrdf{
+            "ZeroAxis",
+            TwoLinkUrdf(kRevolute + R"(<axis xyz="0 0 0"/><limit lower="0" upper="1"/></joint>)"),
+            "joint 'j': <axis> is zero"},
+        BadUrdf{
+            "UnsupportedType",
+            TwoLinkUrdf(
+                R"(<joint name="j" type="floating"><parent link="a"/><child link="b"/></joint>)"),
+            "type 'floating' is not supported"},
+        BadUrdf{
+            "TwoParents",
+            TwoLinkUrdf(R"(<joint name="j" type="fixed"><parent link="a"/><child link="b"/></joint>
                    <joint name="k" type="fixed"><parent link="c"/><child link="b"/></joint>)",
-                            R"(<link name="c"/>)"),
-                "link 'b' is already the child of joint 'j'"},
+                        R"(<link name="c"/>)"),
+            "link 'b' is already the child of joint 'j'"},
         BadUrdf{"TwoRoots", TwoLinkUrdf(""), "more than one root link: a, b"},
-        BadUrdf{"MeshWithoutFilename",
-                R"(<robot name="r"><link name="a"><visual><geometry><mesh/></geometry></visual></link></robot>)",
-                "link 'a' <visual> on line 1: <mesh> has no filename"}),
+        BadUrdf{
+            "MeshWithoutFilename",
+            R"(<robot name="r"><link name="a"><visual><geometry><mesh/></geometry></visual></link></robot>)",
+            "link 'a' <visual> on line 1: <mesh> has no filename"}),
     [](const ::testing::TestParamInfo<BadUrdf>& case_info) { return case_info.param.name; });
 
 TEST(ResolveMeshUri, PackageFileAndRelativePaths) {
@@ -201,7 +220,8 @@ TEST(ResolveMeshUri, PackageFileAndRelativePaths) {
   const std::filesystem::path urdf_dir = dir / "robot";
   const std::vector<std::filesystem::path> package_dirs = {dir / "empty", dir / "share"};
 
-  absl::StatusOr<std::filesystem::path> a = ResolveMeshUri("package://pkg/meshes/a.dae", urdf_dir, package_dirs);
+  absl::StatusOr<std::filesystem::path> a =
+      ResolveMeshUri("package://pkg/meshes/a.dae", urdf_dir, package_dirs);
   ASSERT_TRUE(a.ok()) << a.status();
   EXPECT_EQ(*a, dir / "share/pkg/meshes/a.dae");
 
