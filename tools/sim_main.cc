@@ -5,6 +5,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "scene/image_io.h"
+#include "sim/fidelity.h"
 #include "sim/sim_rig.h"
 #include "sim/simulator.h"
 #include "tools/cli_args.h"
@@ -22,6 +23,10 @@ constexpr char kUsage[] = R"(excaview-sim: the ground-truth simulator.
   excaview-sim cameras [--time T] [--rig FILE] [--no-machine] -o DIR
       renders the rig's fisheye images at time T of the digging cycle into DIR, and
       DIR/joints.txt with the joint angles
+  excaview-sim fidelity [--rig FILE] [--time T] [--size N] [--scale M] [-o DIR]
+      measures arm removal against the ground truth in an N x N bird's-eye view at M m/px:
+      the arm-occluded area, the share restored, remnants, NCC with the truth (and writes the
+      images into DIR when given)
   excaview-sim describe-site
       prints the site (cloth, pit, obstacles) as JSON
 )";
@@ -32,7 +37,7 @@ absl::Status Run(int argc, char** argv) {
     return argc < 2 ? absl::InvalidArgumentError("missing command") : absl::OkStatus();
   }
   const std::string command = argv[1];
-  auto parsed = CliArgs::Parse(argc - 1, argv + 1, {"size", "o", "time", "rig"}, {"no-machine"});
+  auto parsed = CliArgs::Parse(argc - 1, argv + 1, {"size", "o", "time", "rig", "scale"}, {"no-machine"});
   if (!parsed.ok()) return parsed.status();
   const CliArgs& args = *parsed;
   const fs::path assets = sim::DefaultAssetsDir();
@@ -48,6 +53,44 @@ absl::Status Run(int argc, char** argv) {
     const fs::path out = args.Get("o", (assets / "sim_rig" / (n == 2048 ? "rig.yaml" : absl::StrCat("rig_", n, ".yaml"))).string());
     if (auto s = sim::WriteSimulatedRig(assets, n, out); !s.ok()) return s;
     std::fprintf(stderr, "rig written to %s\n", out.c_str());
+    return absl::OkStatus();
+  }
+  if (command == "fidelity") {
+    auto rig = scene::ReadRig(args.Get("rig", (assets / "sim_rig/rig.yaml").string()));
+    if (!rig.ok()) return rig.status();
+    auto device = scene::EmbreeDevice::Create();
+    if (!device.ok()) return device.status();
+    auto simulator = sim::Simulator::Create(*rig, *device);
+    if (!simulator.ok()) return simulator.status();
+    std::fprintf(stderr, "building the renderer ...\n");
+    auto renderer = scene::Renderer::Create(*rig, *device);
+    if (!renderer.ok()) return renderer.status();
+    sim::FidelityOptions options;
+    auto time = args.GetDouble("time", options.time_s);
+    auto size = args.GetDouble("size", options.size_px);
+    auto scale = args.GetDouble("scale", options.metres_per_pixel);
+    if (!time.ok()) return time.status();
+    if (!size.ok()) return size.status();
+    if (!scale.ok()) return scale.status();
+    options.time_s = *time;
+    options.size_px = static_cast<int>(*size);
+    options.metres_per_pixel = *scale;
+    std::fprintf(stderr, "simulating and rendering t=%.2f s ...\n", options.time_s);
+    auto r = sim::EvaluateFidelity(**simulator, **renderer, options);
+    if (!r.ok()) return r.status();
+    std::printf("{\"time_s\": %.3f, \"occluded_px\": %ld, \"recoverable_px\": %ld, \"restored_share_of_occluded\": %.4f, "
+                "\"restored_share_of_recoverable\": %.4f, \"remnant_share\": %.5f, \"ncc\": %.4f, \"ncc_px\": %ld}\n",
+                options.time_s, r->occluded_px, r->recoverable_px, r->recovered_share_of_occluded,
+                r->recovered_share_of_recoverable, r->remnant_share, r->ncc, r->ncc_px);
+    if (args.Has("o")) {
+      const fs::path dir = args.Get("o");
+      std::error_code ec;
+      fs::create_directories(dir, ec);
+      for (const auto& [name, image] : {std::pair<const char*, const cv::Mat*>{"proposed", &r->proposed},
+                                        {"conventional", &r->conventional}, {"truth", &r->truth}}) {
+        if (auto s = scene::WriteImage(dir / (std::string(name) + ".png"), *image); !s.ok()) return s;
+      }
+    }
     return absl::OkStatus();
   }
   if (command == "cameras") {
@@ -83,7 +126,7 @@ absl::Status Run(int argc, char** argv) {
     std::fprintf(stderr, "images and joints.txt written to %s/\n", dir.c_str());
     return absl::OkStatus();
   }
-  return absl::InvalidArgumentError(absl::StrCat("unknown command '", command, "' (write-rig, cameras, describe-site)"));
+  return absl::InvalidArgumentError(absl::StrCat("unknown command '", command, "' (write-rig, cameras, fidelity, describe-site)"));
 }
 
 }  // namespace

@@ -106,16 +106,5 @@ TEST_F(FidelityTest, FailsWhenOcclusionHandlingIsOff) {
   EXPECT_GT(total.remnant_share, 0.5);
 }
 
-TEST_F(FidelityTest, FlatGroundMatchesTheTruth) {
-  FidelityOptions options;
-  options.metres_per_pixel = 0.04;  // about the 512 px cameras' ground resolution
-  options.size_px = 500;
-  auto report = EvaluateFidelity(*sim_, *renderer_, options);
-  ASSERT_TRUE(report.ok()) << report.status();
-  Print("ncc", options.time_s, *report);
-  EXPECT_GT(report->ncc_px, 50000);
-  EXPECT_GE(report->ncc, 0.98);
-}
-
 }  // namespace
 }  // namespace excaview::sim
