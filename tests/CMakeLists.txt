@@ -1,10 +1,8 @@
 include(GoogleTest)
 
-# Where the tests find their data: tests/data in this checkout, and the optional large sets in
-# ../shared/data beside the checkout (tests that need those skip when it is absent).
+# Where the tests find their data: tests/data and assets/ in this checkout.
 set(EXCAVIEW_TEST_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/data")
 set(EXCAVIEW_ASSETS_DIR "${PROJECT_SOURCE_DIR}/assets")
-get_filename_component(EXCAVIEW_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" ABSOLUTE)
 
 function(excaview_test_suite name)
   cmake_parse_arguments(ARG "" "" "LIBS" ${ARGN})
@@ -16,8 +14,7 @@ function(excaview_test_suite name)
   target_link_libraries(${name}_tests PRIVATE ${ARG_LIBS} excaview_warnings GTest::gtest_main GTest::gmock)
   target_compile_definitions(${name}_tests PRIVATE
     EXCAVIEW_TEST_DATA_DIR="${EXCAVIEW_TEST_DATA_DIR}"
-    EXCAVIEW_ASSETS_DIR="${EXCAVIEW_ASSETS_DIR}"
-    EXCAVIEW_SHARED_DATA_DIR="${EXCAVIEW_SHARED_DATA_DIR}")
+    EXCAVIEW_ASSETS_DIR="${EXCAVIEW_ASSETS_DIR}")
   target_include_directories(${name}_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   gtest_discover_tests(${name}_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${name})
 endfunction()

@@ -1,0 +1,167 @@
+// Benchmarks of the per-frame core: the occlusion pass (against the seed's brute-force test as
+// a baseline) and one proposed frame (against TurboJPEG-encoding the same frame).
+//
+// The fixture simulates the 2048 x 2048 rig once (a few seconds) and keeps it for every
+// benchmark. Ratios are printed from measurements taken side by side in this one run.
+#include <chrono>
+#include <cstdio>
+#include <memory>
+
+#include <benchmark/benchmark.h>
+#include <tbb/global_control.h>
+
+#include "scene/image_io.h"
+#include "scene/renderer.h"
+#include "sim/sim_rig.h"
+#include "sim/simulator.h"
+
+namespace excaview {
+namespace {
+
+struct World {
+  std::shared_ptr<scene::EmbreeDevice> device;
+  scene::Rig rig;
+  std::unique_ptr<sim::Simulator> sim;
+  std::unique_ptr<scene::Renderer> renderer;
+  scene::JointAngles angles;
+  std::shared_ptr<const scene::FrameState> frame;
+  std::vector<Eigen::Vector3f> hull_triangles;  // posed moving hulls, for the brute force
+  std::vector<scene::BoundingSphere> spheres;
+};
+
+World& GetWorld() {
+  static World* world = [] {
+    auto* w = new World();
+    w->device = *scene::EmbreeDevice::Create();
+    auto rig = scene::ReadRig(std::string(EXCAVIEW_ASSETS_DIR) + "/sim_rig/rig.yaml");
+    if (!rig.ok()) {
+      std::fprintf(stderr, "%s\n", std::string(rig.status().message()).c_str());
+      std::exit(1);
+    }
+    w->rig = *rig;
+    std::fprintf(stderr, "simulating the 2048 x 2048 rig once ...\n");
+    w->sim = std::move(*sim::Simulator::Create(w->rig, w->device));
+    w->renderer = std::move(*scene::Renderer::Create(w->rig, w->device));
+    w->angles = sim::DiggingCycle::At(7.5);
+    w->frame = *w->renderer->PrepareFrame(w->angles, *w->sim->RenderCameras(w->angles));
+    const scene::MachineModel& m = w->renderer->machine();
+    for (size_t l = 0; l < m.links().size(); ++l) {
+      if (m.links()[l].fixed_in_upper) continue;
+      const scene::TriangleMesh& hull = m.links()[l].occluder;
+      const Eigen::Isometry3f upper_from_link = w->frame->upper_from_links[l].cast<float>();
+      for (std::uint32_t i : hull.indices) w->hull_triangles.push_back(upper_from_link * hull.positions[i]);
+    }
+    w->spheres = scene::PosedOccluderSpheres(w->renderer->machine_scenes(), w->frame->upper_from_links);
+    return w;
+  }();
+  return *world;
+}
+
+// The per-frame occlusion pass on one core (the pipeline thread's budget).
+void BM_OcclusionPass(benchmark::State& state) {
+  World& w = GetWorld();
+  tbb::global_control one_core(tbb::global_control::max_allowed_parallelism, 1);
+  std::vector<scene::CameraMask> mask;
+  scene::OcclusionStats stats;
+  for (auto _ : state) {
+    stats = scene::RunOcclusionPass(w.renderer->dome_camera_map(), w.frame->occluder_scene.get(), w.spheres, &mask);
+    benchmark::DoNotOptimize(mask.data());
+  }
+  state.counters["dome_vertices"] = static_cast<double>(w.renderer->dome().num_vertices());
+  state.counters["pairs"] = static_cast<double>(stats.candidate_vertices);
+  state.counters["rays"] = static_cast<double>(stats.rays_cast);
+}
+BENCHMARK(BM_OcclusionPass)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// Seed 000's test: every vertex-camera pair against every hull triangle (both cores).
+void BM_OcclusionBruteForce(benchmark::State& state) {
+  World& w = GetWorld();
+  std::vector<scene::CameraMask> mask;
+  for (auto _ : state) {
+    scene::RunBruteForceOcclusion(w.renderer->dome(), w.renderer->dome_camera_map(), w.hull_triangles, &mask);
+    benchmark::DoNotOptimize(mask.data());
+  }
+  state.counters["hull_triangles"] = static_cast<double>(w.hull_triangles.size() / 3);
+}
+BENCHMARK(BM_OcclusionBruteForce)->Unit(benchmark::kMillisecond)->Iterations(1);
+
+void BM_PrepareFrame(benchmark::State& state) {
+  World& w = GetWorld();
+  for (auto _ : state) {
+    auto frame = w.renderer->PrepareFrame(w.angles, w.frame->images);
+    benchmark::DoNotOptimize(frame);
+  }
+}
+BENCHMARK(BM_PrepareFrame)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+void BM_RenderProposed1280x720(benchmark::State& state) {
+  World& w = GetWorld();
+  auto view = scene::ViewPreset(state.range(0) ? "birdseye" : "rear", 1280, 720);
+  cv::Mat rgb;
+  for (auto _ : state) {
+    w.renderer->Render(*w.frame, *view, {scene::RenderMode::kProposed, scene::ArmStyle::kSolid}, &rgb);
+    benchmark::DoNotOptimize(rgb.data);
+  }
+}
+BENCHMARK(BM_RenderProposed1280x720)->Arg(0)->Arg(1)->ArgName("birdseye")->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+void BM_JpegEncode1280x720(benchmark::State& state) {
+  World& w = GetWorld();
+  auto view = scene::ViewPreset("rear", 1280, 720);
+  cv::Mat rgb;
+  w.renderer->Render(*w.frame, *view, {}, &rgb);
+  scene::JpegCodec codec;
+  std::vector<std::uint8_t> bytes;
+  for (auto _ : state) {
+    (void)codec.Encode(rgb, 85, &bytes);
+    benchmark::DoNotOptimize(bytes.data());
+  }
+  state.counters["bytes"] = static_cast<double>(bytes.size());
+}
+BENCHMARK(BM_JpegEncode1280x720)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// The ratios the targets are stated in, from back-to-back timings in this process.
+void PrintRatios() {
+  World& w = GetWorld();
+  using Clock = std::chrono::steady_clock;
+  auto time_ms = [](auto&& fn, int reps) {
+    fn();
+    const auto t0 = Clock::now();
+    for (int i = 0; i < reps; ++i) fn();
+    return std::chrono::duration<double, std::milli>(Clock::now() - t0).count() / reps;
+  };
+  std::vector<scene::CameraMask> mask;
+  double culled;
+  {
+    tbb::global_control one_core(tbb::global_control::max_allowed_parallelism, 1);
+    culled = time_ms([&] { scene::RunOcclusionPass(w.renderer->dome_camera_map(), w.frame->occluder_scene.get(), w.spheres, &mask); }, 50);
+  }
+  double brute;
+  {
+    tbb::global_control one_core(tbb::global_control::max_allowed_parallelism, 1);
+    brute = time_ms([&] { scene::RunBruteForceOcclusion(w.renderer->dome(), w.renderer->dome_camera_map(), w.hull_triangles, &mask); }, 1);
+  }
+  auto view = scene::ViewPreset("rear", 1280, 720);
+  cv::Mat rgb;
+  const double render = time_ms([&] { w.renderer->Render(*w.frame, *view, {}, &rgb); }, 20);
+  scene::JpegCodec codec;
+  std::vector<std::uint8_t> bytes;
+  const double encode = time_ms([&] { (void)codec.Encode(rgb, 85, &bytes); }, 50);
+  std::printf("\nside by side, one process:\n");
+  std::printf("  occlusion pass (1 core): %.2f ms, brute force (1 core): %.0f ms, speed-up %.0fx\n", culled, brute,
+              brute / culled);
+  std::printf("  proposed 1280x720 frame (all cores): %.2f ms, TurboJPEG encode q85: %.2f ms, ratio %.2f\n", render,
+              encode, render / encode);
+}
+
+}  // namespace
+}  // namespace excaview
+
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  excaview::PrintRatios();
+  benchmark::Shutdown();
+  return 0;
+}
