@@ -57,7 +57,7 @@ struct PacketCaster {
   RTCScene scene;
   RTCIntersectContext context;
   RTCRay16 packet;
-  int valid[16];
+  alignas(64) int valid[16];  // Embree requires the valid mask aligned like the packet
   std::uint32_t vertex[16];
   int size = 0;
   std::vector<std::uint32_t>* blocked;

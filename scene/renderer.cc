@@ -194,35 +194,107 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     return albedo * std::min(shade, 1.0f);
   };
 
-  tbb::parallel_for(tbb::blocked_range<int>(0, view.height, 4), [&](const tbb::blocked_range<int>& rows) {
+  // Pixels the machine can cover: its links' boxes projected into the view. Everywhere else
+  // the ray only needs the dome's own (single-level) BVH.
+  int mx0 = 0, my0 = 0, mx1 = -1, my1 = -1;
+  if (scene != dome_scene_.get()) {
+    const Eigen::Isometry3d view_from_upper = upper_from_view.inverse();
+    double u0 = 1e30, v0 = 1e30, u1 = -1e30, v1 = -1e30;
+    bool everywhere = false;
+    for (size_t l = 0; l < machine_->links().size() && !everywhere; ++l) {
+      const TriangleMesh& mesh = machine_->links()[l].visual;
+      if (mesh.num_triangles() == 0) continue;
+      const Eigen::AlignedBox3f box = mesh.Bounds();
+      for (int corner = 0; corner < 8; ++corner) {
+        const Eigen::Vector3d p = view_from_upper * (frame.upper_from_links[l] * box.corner(static_cast<Eigen::AlignedBox3f::CornerType>(corner)).cast<double>());
+        double u, v;
+        if (view.projection == Projection::kPinhole) {
+          if (p.z() < 1e-3) { everywhere = true; break; }  // the box reaches behind the eye
+          u = view.FocalPx() * p.x() / p.z() + 0.5 * view.width;
+          v = view.FocalPx() * p.y() / p.z() + 0.5 * view.height;
+        } else {
+          u = p.x() / view.metres_per_pixel + 0.5 * view.width;
+          v = p.y() / view.metres_per_pixel + 0.5 * view.height;
+        }
+        u0 = std::min(u0, u); v0 = std::min(v0, v); u1 = std::max(u1, u); v1 = std::max(v1, v);
+      }
+    }
+    if (everywhere) {
+      mx0 = 0; my0 = 0; mx1 = view.width - 1; my1 = view.height - 1;
+    } else if (u1 >= u0) {
+      mx0 = std::max(0, static_cast<int>(std::floor(u0)) - 1);
+      my0 = std::max(0, static_cast<int>(std::floor(v0)) - 1);
+      mx1 = std::min(view.width - 1, static_cast<int>(std::ceil(u1)) + 1);
+      my1 = std::min(view.height - 1, static_cast<int>(std::ceil(v1)) + 1);
+    }
+  }
+
+  // 4 x 4 pixel tiles traced as one packet of 16 coherent rays.
+  constexpr int kTile = 4;
+  const int tiles_x = (view.width + kTile - 1) / kTile;
+  const int tiles_y = (view.height + kTile - 1) / kTile;
+  tbb::parallel_for(tbb::blocked_range<int>(0, tiles_y, 2), [&](const tbb::blocked_range<int>& tile_rows) {
     RTCIntersectContext context;
-    for (int y = rows.begin(); y != rows.end(); ++y) {
-      std::uint8_t* out = rgb->ptr<std::uint8_t>(y);
-      for (int x = 0; x < view.width; ++x) {
-        Eigen::Vector3d o_view, d_view;
-        view.RayInView(x + 0.5, y + 0.5, &o_view, &d_view);
-        const Eigen::Vector3f o = rot * o_view.cast<float>() + trans;
-        const Eigen::Vector3f d = rot * d_view.cast<float>();
+    RTCRayHit16 packet;
+    alignas(64) int valid[16];  // Embree requires the valid mask aligned like the packet
+    Eigen::Vector3f origins[16], dirs[16];
+    for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
+      for (int tx = 0; tx < tiles_x; ++tx) {
+        const int x0 = tx * kTile, y0 = ty * kTile;
+        const bool machine_tile = x0 + kTile - 1 >= mx0 && x0 <= mx1 && y0 + kTile - 1 >= my0 && y0 <= my1;
+        RTCScene tile_scene = machine_tile ? scene : dome_scene_.get();
+        for (int i = 0; i < 16; ++i) {
+          const int x = x0 + i % kTile, y = y0 + i / kTile;
+          valid[i] = (x < view.width && y < view.height) ? -1 : 0;
+          Eigen::Vector3d o_view, d_view;
+          view.RayInView(std::min(x, view.width - 1) + 0.5, std::min(y, view.height - 1) + 0.5, &o_view, &d_view);
+          origins[i] = rot * o_view.cast<float>() + trans;
+          dirs[i] = rot * d_view.cast<float>();
+          packet.ray.org_x[i] = origins[i].x(); packet.ray.org_y[i] = origins[i].y(); packet.ray.org_z[i] = origins[i].z();
+          packet.ray.dir_x[i] = dirs[i].x(); packet.ray.dir_y[i] = dirs[i].y(); packet.ray.dir_z[i] = dirs[i].z();
+          packet.ray.tnear[i] = 0.0f;
+          packet.ray.tfar[i] = std::numeric_limits<float>::infinity();
+          packet.ray.time[i] = 0.0f;
+          packet.ray.mask[i] = 0xFFFFFFFF;
+          packet.ray.id[i] = 0;
+          packet.ray.flags[i] = 0;
+          packet.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+          packet.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+        }
         rtcInitIntersectContext(&context);
-        RTCRayHit rh = MakeRayHit(o, d);
-        rtcIntersect1(scene, &context, &rh);
-        Eigen::Vector3f color = Eigen::Vector3f::Zero();
-        if (rh.hit.geomID != RTC_INVALID_GEOMETRY_ID) {
-          const bool dome_hit = scene == dome_scene_.get() || frame.render_instance_link[rh.hit.instID[0]] < 0;
-          if (dome_hit) {
-            color = shade_dome(o + rh.ray.tfar * d, rh.hit.primID);
-          } else {
-            const Eigen::Vector3f machine = shade_machine(frame.render_instance_link[rh.hit.instID[0]], rh, d);
-            if (options.arm == ArmStyle::kGhost) {
-              color = options.ghost_opacity * machine + (1.0f - options.ghost_opacity) * trace_dome(o, d);
+        rtcIntersect16(valid, tile_scene, &context, &packet);
+        for (int i = 0; i < 16; ++i) {
+          if (!valid[i]) continue;
+          const int x = x0 + i % kTile, y = y0 + i / kTile;
+          const Eigen::Vector3f& o = origins[i];
+          const Eigen::Vector3f& d = dirs[i];
+          Eigen::Vector3f color = Eigen::Vector3f::Zero();
+          if (packet.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID) {
+            const unsigned inst = packet.hit.instID[0][i];
+            const bool dome_hit = tile_scene == dome_scene_.get() || frame.render_instance_link[inst] < 0;
+            if (dome_hit) {
+              color = shade_dome(o + packet.ray.tfar[i] * d, packet.hit.primID[i]);
             } else {
-              color = machine;
+              RTCRayHit rh;
+              rh.hit.primID = packet.hit.primID[i];
+              rh.hit.u = packet.hit.u[i];
+              rh.hit.v = packet.hit.v[i];
+              rh.hit.Ng_x = packet.hit.Ng_x[i];
+              rh.hit.Ng_y = packet.hit.Ng_y[i];
+              rh.hit.Ng_z = packet.hit.Ng_z[i];
+              const Eigen::Vector3f machine = shade_machine(frame.render_instance_link[inst], rh, d);
+              if (options.arm == ArmStyle::kGhost) {
+                color = options.ghost_opacity * machine + (1.0f - options.ghost_opacity) * trace_dome(o, d);
+              } else {
+                color = machine;
+              }
             }
           }
+          std::uint8_t* out = rgb->ptr<std::uint8_t>(y) + 3 * x;
+          out[0] = static_cast<std::uint8_t>(std::clamp(color.x() + 0.5f, 0.0f, 255.0f));
+          out[1] = static_cast<std::uint8_t>(std::clamp(color.y() + 0.5f, 0.0f, 255.0f));
+          out[2] = static_cast<std::uint8_t>(std::clamp(color.z() + 0.5f, 0.0f, 255.0f));
         }
-        out[3 * x + 0] = static_cast<std::uint8_t>(std::clamp(color.x() + 0.5f, 0.0f, 255.0f));
-        out[3 * x + 1] = static_cast<std::uint8_t>(std::clamp(color.y() + 0.5f, 0.0f, 255.0f));
-        out[3 * x + 2] = static_cast<std::uint8_t>(std::clamp(color.z() + 0.5f, 0.0f, 255.0f));
       }
     }
   });

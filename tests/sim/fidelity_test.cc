@@ -106,5 +106,48 @@ TEST_F(FidelityTest, FailsWhenOcclusionHandlingIsOff) {
   EXPECT_GT(total.remnant_share, 0.5);
 }
 
+// The machine model drawn by the renderer covers exactly the pixels where the simulator's true
+// view sees the machine, and ghosting mixes it with the restored background.
+TEST_F(FidelityTest, MachineIsDrawnWhereTheTruthSeesIt) {
+  // Mid-swing, so that base and upper differ and a frame mix-up would show.
+  const scene::JointAngles angles = DiggingCycle::At(10.0);
+  ASSERT_LT(angles.at("swing_joint"), -0.3);
+  auto images = sim_->RenderCameras(angles);
+  ASSERT_TRUE(images.ok());
+  auto frame = renderer_->PrepareFrame(angles, *images);
+  ASSERT_TRUE(frame.ok());
+  for (const char* preset : {"rear", "front-high", "left"}) {
+    auto view = scene::ViewPreset(preset, 480, 270);
+    ASSERT_TRUE(view.ok());
+    cv::Mat solid, hidden, ghost, labels;
+    renderer_->Render(**frame, *view, {scene::RenderMode::kProposed, scene::ArmStyle::kSolid}, &solid);
+    renderer_->Render(**frame, *view, {scene::RenderMode::kProposed, scene::ArmStyle::kHidden}, &hidden);
+    renderer_->Render(**frame, *view, {scene::RenderMode::kProposed, scene::ArmStyle::kGhost}, &ghost);
+    ASSERT_TRUE(sim_->RenderTruth(*view, angles, true, &labels).ok());
+    long both = 0, either = 0, ghost_between = 0, drawn = 0;
+    for (int y = 0; y < solid.rows; ++y) {
+      for (int x = 0; x < solid.cols; ++x) {
+        const bool truth_machine = labels.at<std::uint8_t>(y, x) == static_cast<std::uint8_t>(TruthLabel::kMachine);
+        const cv::Vec3b s = solid.at<cv::Vec3b>(y, x), h = hidden.at<cv::Vec3b>(y, x), g = ghost.at<cv::Vec3b>(y, x);
+        const bool render_machine = s != h;
+        both += truth_machine && render_machine;
+        either += truth_machine || render_machine;
+        if (render_machine) {
+          ++drawn;
+          bool between = true;
+          for (int c = 0; c < 3; ++c) between &= g[c] >= std::min(s[c], h[c]) - 1 && g[c] <= std::max(s[c], h[c]) + 1;
+          ghost_between += between;
+        }
+      }
+    }
+    // Pixels where solid and hidden happen to agree in colour count as "not drawn": a few.
+    const double iou = either ? double(both) / either : 0.0;
+    std::printf("%s: machine IoU with the truth %.4f over %ld px\n", preset, iou, either);
+    EXPECT_GT(either, 1000) << preset;
+    EXPECT_GT(iou, 0.97) << preset;
+    EXPECT_GT(ghost_between, drawn * 99 / 100) << preset;
+  }
+}
+
 }  // namespace
 }  // namespace excaview::sim
