@@ -73,18 +73,6 @@ void BM_OcclusionPass(benchmark::State& state) {
 }
 BENCHMARK(BM_OcclusionPass)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
-// Seed 000's test: every vertex-camera pair against every hull triangle (both cores).
-void BM_OcclusionBruteForce(benchmark::State& state) {
-  World& w = GetWorld();
-  std::vector<scene::CameraMask> mask;
-  for (auto _ : state) {
-    scene::RunBruteForceOcclusion(w.renderer->dome(), w.renderer->dome_camera_map(), w.hull_triangles, &mask);
-    benchmark::DoNotOptimize(mask.data());
-  }
-  state.counters["hull_triangles"] = static_cast<double>(w.hull_triangles.size() / 3);
-}
-BENCHMARK(BM_OcclusionBruteForce)->Unit(benchmark::kMillisecond)->Iterations(1);
-
 void BM_PrepareFrame(benchmark::State& state) {
   World& w = GetWorld();
   for (auto _ : state) {
@@ -148,8 +136,8 @@ void PrintRatios() {
   std::vector<std::uint8_t> bytes;
   const double encode = time_ms([&] { (void)codec.Encode(rgb, 85, &bytes); }, 50);
   std::printf("\nside by side, one process:\n");
-  std::printf("  occlusion pass (1 core): %.2f ms, brute force (1 core): %.0f ms, speed-up %.0fx\n", culled, brute,
-              brute / culled);
+  std::printf("  occlusion pass (1 core): %.2f ms, seed 000's brute force against all %zu hull triangles "
+              "(1 core): %.0f ms, speed-up %.0fx\n", culled, w.hull_triangles.size() / 3, brute, brute / culled);
   std::printf("  proposed 1280x720 frame (all cores): %.2f ms, TurboJPEG encode q85: %.2f ms, ratio %.2f\n", render,
               encode, render / encode);
 }

@@ -54,19 +54,7 @@ DomeCameraMap DomeCameraMap::Build(const DomeMesh& dome, const std::vector<RigCa
         const Eigen::Vector3f to_vertex = dome.positions[v] - center;
         const float dist = to_vertex.norm();
         const Eigen::Vector3f dir = to_vertex / dist;
-        RTCRay ray;
-        ray.org_x = center.x();
-        ray.org_y = center.y();
-        ray.org_z = center.z();
-        ray.dir_x = dir.x();
-        ray.dir_y = dir.y();
-        ray.dir_z = dir.z();
-        ray.tnear = camera_clearance_m;
-        ray.tfar = dist * (1.0f - 1e-4f);
-        ray.time = 0.0f;
-        ray.mask = 0xFFFFFFFF;
-        ray.id = 0;
-        ray.flags = 0;
+        RTCRay ray = MakeRay(center, dir, camera_clearance_m, dist * (1.0f - 1e-4f));
         rtcOccluded1(static_occluders, &context, &ray);
         if (ray.tfar >= 0.0f) unblocked[c][v] = 1;
       }

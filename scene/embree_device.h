@@ -7,6 +7,7 @@
 #pragma once
 
 #include <atomic>
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
@@ -19,6 +20,33 @@
 namespace excaview::scene {
 
 using ScenePtr = std::shared_ptr<RTCSceneTy>;
+
+// A ray from `origin` along unit `dir` over [tnear, tfar], every other field at its default.
+inline RTCRay MakeRay(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir, float tnear, float tfar) {
+  RTCRay ray;
+  ray.org_x = origin.x();
+  ray.org_y = origin.y();
+  ray.org_z = origin.z();
+  ray.dir_x = dir.x();
+  ray.dir_y = dir.y();
+  ray.dir_z = dir.z();
+  ray.tnear = tnear;
+  ray.tfar = tfar;
+  ray.time = 0.0f;
+  ray.mask = 0xFFFFFFFF;
+  ray.id = 0;
+  ray.flags = 0;
+  return ray;
+}
+
+// The same for rtcIntersect1: an unbounded ray and an empty hit.
+inline RTCRayHit MakeRayHit(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir) {
+  RTCRayHit rh;
+  rh.ray = MakeRay(origin, dir, 0.0f, std::numeric_limits<float>::infinity());
+  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+  return rh;
+}
 
 class EmbreeDevice {
  public:

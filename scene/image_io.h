@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <vector>
 
+#include <Eigen/Core>
 #include <opencv2/core.hpp>
 
 #include "absl/status/statusor.h"
@@ -29,6 +30,9 @@ class JpegCodec {
   void* compressor_;
   void* decompressor_;
 };
+
+// Bilinear RGB sample at continuous pixel (u, v) (pixel centres at +0.5), clamped at borders.
+Eigen::Vector3f SampleBilinear(const cv::Mat& rgb, float u, float v);
 
 // Writes RGB8 as .png or .jpg/.jpeg by the path's extension (quality for JPEG).
 absl::Status WriteImage(const std::filesystem::path& path, const cv::Mat& rgb, int jpeg_quality = 90);

@@ -1,5 +1,7 @@
 #include "scene/mesh.h"
 
+#include "scene/image_io.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -112,6 +114,16 @@ absl::StatusOr<std::shared_ptr<const Texture>> DecodeEmbeddedTexture(const aiTex
 }
 
 }  // namespace
+
+Eigen::Vector3f TriangleMesh::AlbedoAt(unsigned prim, float u, float v) const {
+  if (!texture || uvs.empty()) return base_color * 255.0f;
+  const std::uint32_t* tri = indices.data() + 3 * prim;
+  const Eigen::Vector2f uv = (1.0f - u - v) * uvs[tri[0]] + u * uvs[tri[1]] + v * uvs[tri[2]];
+  const cv::Mat& tex = texture->rgb;
+  const float tu = uv.x() - std::floor(uv.x());
+  const float tv = uv.y() - std::floor(uv.y());
+  return SampleBilinear(tex, tu * tex.cols, (1.0f - tv) * tex.rows);
+}
 
 Eigen::AlignedBox3f TriangleMesh::Bounds() const {
   Eigen::AlignedBox3f box;  // empty

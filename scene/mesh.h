@@ -35,6 +35,9 @@ struct TriangleMesh {
   bool empty() const { return indices.empty(); }
   // The box around all positions; an empty box (isEmpty()) for a mesh without vertices.
   Eigen::AlignedBox3f Bounds() const;
+  // Surface colour (0..255 per channel) at barycentric (u, v) of triangle `prim` (Embree's
+  // convention: p = (1 - u - v) p0 + u p1 + v p2): the texture, bilinearly, or base_color.
+  Eigen::Vector3f AlbedoAt(unsigned prim, float u, float v) const;
 };
 
 // An occluder hull: the mesh with every vertex pushed out so that the surface clears the input

@@ -17,11 +17,12 @@ struct Cone {
   bool contains_camera;
 };
 
-// Marks the direction bins a cone can touch (polar range, then azimuth half-width
-// asin(sin(a) / sin(polar)); a cone over a pole takes every azimuth).
-void MarkBins(const Cone& cone, float half_angle, std::vector<std::uint8_t>* flags) {
+// Marks the direction bins a cone can touch with the cone's bit (polar range, then azimuth
+// half-width asin(sin(a) / sin(polar)); a cone over a pole takes every azimuth). A vertex is then
+// tested only against the cones whose bits its bin carries.
+void MarkBins(const Cone& cone, float half_angle, std::uint64_t bit, std::vector<std::uint64_t>* flags) {
   if (cone.contains_camera) {
-    std::fill(flags->begin(), flags->end(), 1);
+    for (std::uint64_t& f : *flags) f |= bit;
     return;
   }
   const float polar = std::acos(std::clamp(cone.axis.z(), -1.0f, 1.0f));
@@ -39,16 +40,16 @@ void MarkBins(const Cone& cone, float half_angle, std::vector<std::uint8_t>* fla
     if (s >= 1.0f) all_azimuths = true; else dphi = std::asin(s) + 2.0f * static_cast<float>(M_PI) / Bins::kAzimuthBins;
   }
   for (int pb = b0; pb <= b1; ++pb) {
-    std::uint8_t* row = flags->data() + pb * Bins::kAzimuthBins;
+    std::uint64_t* row = flags->data() + pb * Bins::kAzimuthBins;
     if (all_azimuths) {
-      std::fill(row, row + Bins::kAzimuthBins, 1);
+      for (int a = 0; a < Bins::kAzimuthBins; ++a) row[a] |= bit;
       continue;
     }
     const int a0 = static_cast<int>(std::floor((azimuth - dphi + static_cast<float>(M_PI)) *
                                                (Bins::kAzimuthBins / (2.0f * static_cast<float>(M_PI)))));
     const int a1 = static_cast<int>(std::floor((azimuth + dphi + static_cast<float>(M_PI)) *
                                                (Bins::kAzimuthBins / (2.0f * static_cast<float>(M_PI)))));
-    for (int a = a0; a <= a1; ++a) row[((a % Bins::kAzimuthBins) + Bins::kAzimuthBins) % Bins::kAzimuthBins] = 1;
+    for (int a = a0; a <= a1; ++a) row[((a % Bins::kAzimuthBins) + Bins::kAzimuthBins) % Bins::kAzimuthBins] |= bit;
   }
 }
 
@@ -119,8 +120,9 @@ OcclusionStats RunOcclusionPass(const DomeCameraMap& map, RTCScene occluders,
     const Bins& bins = map.bins[c];
     const Eigen::Vector3f center = map.camera_centers[c];
     std::vector<Cone> cones;
-    std::vector<std::uint8_t> flags(Bins::kPolarBins * Bins::kAzimuthBins, 0);
-    for (const BoundingSphere& s : spheres) {
+    std::vector<std::uint64_t> flags(Bins::kPolarBins * Bins::kAzimuthBins, 0);
+    for (size_t k = 0; k < spheres.size(); ++k) {
+      const BoundingSphere& s = spheres[k];
       const Eigen::Vector3f d = s.center - center;
       const float dist = d.norm();
       Cone cone;
@@ -130,7 +132,8 @@ OcclusionStats RunOcclusionPass(const DomeCameraMap& map, RTCScene occluders,
       cone.cos_half_angle = std::cos(half_angle);
       cone.near_distance = dist - s.radius;
       cones.push_back(cone);
-      MarkBins(cone, half_angle, &flags);
+      // Past 64 spheres the last bit stands for all the rest.
+      MarkBins(cone, half_angle, std::uint64_t{1} << std::min<size_t>(k, 63), &flags);
     }
 
     PacketCaster caster;
@@ -143,11 +146,17 @@ OcclusionStats RunOcclusionPass(const DomeCameraMap& map, RTCScene occluders,
         const Eigen::Vector3f& dir = bins.direction[i];
         const float dist = bins.ray_length[i];
         bool candidate = false;
-        for (const Cone& cone : cones) {
-          if (cone.contains_camera ||
-              (dist > cone.near_distance && dir.dot(cone.axis) >= cone.cos_half_angle)) {
-            candidate = true;
-            break;
+        for (std::uint64_t bits = flags[b]; bits != 0 && !candidate; bits &= bits - 1) {
+          const int first = __builtin_ctzll(bits);
+          // Bit 63 stands for every sphere from 63 on.
+          const size_t last = first == 63 ? cones.size() : static_cast<size_t>(first) + 1;
+          for (size_t k = static_cast<size_t>(first); k < last; ++k) {
+            const Cone& cone = cones[k];
+            if (cone.contains_camera ||
+                (dist > cone.near_distance && dir.dot(cone.axis) >= cone.cos_half_angle)) {
+              candidate = true;
+              break;
+            }
           }
         }
         if (candidate) caster.Add(center, dir, dist * (1.0f - 1e-4f), bins.vertex[i]);

@@ -11,46 +11,7 @@
 namespace excaview::scene {
 namespace {
 
-RTCRayHit MakeRayHit(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir) {
-  RTCRayHit rh;
-  rh.ray.org_x = origin.x();
-  rh.ray.org_y = origin.y();
-  rh.ray.org_z = origin.z();
-  rh.ray.dir_x = dir.x();
-  rh.ray.dir_y = dir.y();
-  rh.ray.dir_z = dir.z();
-  rh.ray.tnear = 0.0f;
-  rh.ray.tfar = std::numeric_limits<float>::infinity();
-  rh.ray.time = 0.0f;
-  rh.ray.mask = 0xFFFFFFFF;
-  rh.ray.id = 0;
-  rh.ray.flags = 0;
-  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
-  return rh;
-}
-
 }  // namespace
-
-Eigen::Vector3f SampleBilinear(const cv::Mat& rgb, float u, float v) {
-  const float x = u - 0.5f;
-  const float y = v - 0.5f;
-  const int x0 = std::clamp(static_cast<int>(std::floor(x)), 0, rgb.cols - 1);
-  const int y0 = std::clamp(static_cast<int>(std::floor(y)), 0, rgb.rows - 1);
-  const int x1 = std::min(x0 + 1, rgb.cols - 1);
-  const int y1 = std::min(y0 + 1, rgb.rows - 1);
-  const float fx = std::clamp(x - static_cast<float>(x0), 0.0f, 1.0f);
-  const float fy = std::clamp(y - static_cast<float>(y0), 0.0f, 1.0f);
-  const std::uint8_t* r0 = rgb.ptr<std::uint8_t>(y0);
-  const std::uint8_t* r1 = rgb.ptr<std::uint8_t>(y1);
-  Eigen::Vector3f out;
-  for (int ch = 0; ch < 3; ++ch) {
-    const float a = r0[3 * x0 + ch] + fx * (r0[3 * x1 + ch] - r0[3 * x0 + ch]);
-    const float b = r1[3 * x0 + ch] + fx * (r1[3 * x1 + ch] - r1[3 * x0 + ch]);
-    out[ch] = a + fy * (b - a);
-  }
-  return out;
-}
 
 absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::shared_ptr<EmbreeDevice> device) {
   std::unique_ptr<Renderer> r(new Renderer());
@@ -174,17 +135,7 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
   };
 
   auto shade_machine = [&](int link, const RTCRayHit& rh, const Eigen::Vector3f& d) -> Eigen::Vector3f {
-    const TriangleMesh& mesh = machine_->links()[link].visual;
-    const std::uint32_t* tri = mesh.indices.data() + 3 * rh.hit.primID;
-    Eigen::Vector3f albedo = mesh.base_color * 255.0f;
-    if (mesh.texture && !mesh.uvs.empty()) {
-      const float w0 = 1.0f - rh.hit.u - rh.hit.v;
-      const Eigen::Vector2f uv = w0 * mesh.uvs[tri[0]] + rh.hit.u * mesh.uvs[tri[1]] + rh.hit.v * mesh.uvs[tri[2]];
-      const cv::Mat& tex = mesh.texture->rgb;
-      const float tu = uv.x() - std::floor(uv.x());
-      const float tv = uv.y() - std::floor(uv.y());
-      albedo = SampleBilinear(tex, tu * tex.cols, (1.0f - tv) * tex.rows);
-    }
+    const Eigen::Vector3f albedo = machine_->links()[link].visual.AlbedoAt(rh.hit.primID, rh.hit.u, rh.hit.v);
     // Geometric normal from the object space of the instance, rotated into the upper frame.
     const Eigen::Vector3f n_obj(rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z);
     const Eigen::Vector3f n = (frame.upper_from_links[link].linear().cast<float>() * n_obj).normalized();

@@ -19,6 +19,7 @@
 #include "scene/dome.h"
 #include "scene/dome_camera_map.h"
 #include "scene/embree_device.h"
+#include "scene/image_io.h"
 #include "scene/machine_model.h"
 #include "scene/machine_scene.h"
 #include "scene/occlusion_pass.h"
@@ -86,9 +87,6 @@ class Renderer {
   DomeCameraMap map_;
   std::vector<Eigen::Matrix<float, 3, 4>> cam_from_upper_;  // per camera
 };
-
-// Bilinear RGB sample at continuous pixel (u, v) (pixel centres at +0.5), clamped at borders.
-Eigen::Vector3f SampleBilinear(const cv::Mat& rgb, float u, float v);
 
 // Seed 000 Eq. 6: weight of the camera with the smaller incidence angle, given the difference
 // of the two smallest incidence angles.

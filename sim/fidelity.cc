@@ -15,16 +15,7 @@ bool IsBlack(const cv::Vec3b& a) { return a[0] == 0 && a[1] == 0 && a[2] == 0; }
 RTCRay Segment(const Eigen::Vector3f& from, const Eigen::Vector3f& to, float tnear) {
   const Eigen::Vector3f d = to - from;
   const float len = d.norm();
-  RTCRay ray;
-  ray.org_x = from.x(); ray.org_y = from.y(); ray.org_z = from.z();
-  ray.dir_x = d.x() / len; ray.dir_y = d.y() / len; ray.dir_z = d.z() / len;
-  ray.tnear = tnear;
-  ray.tfar = len - 0.02f;  // stop short of the ground point itself
-  ray.time = 0.0f;
-  ray.mask = 0xFFFFFFFF;
-  ray.id = 0;
-  ray.flags = 0;
-  return ray;
+  return scene::MakeRay(from, d / len, tnear, len - 0.02f);  // stop short of the ground point
 }
 
 }  // namespace

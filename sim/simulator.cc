@@ -101,17 +101,7 @@ Eigen::Vector3f Simulator::Trace(const PosedScene& posed, const Eigen::Vector3f&
                                  float spread_rad, float ortho_footprint_m, TruthLabel* label) const {
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
-  RTCRayHit rh;
-  rh.ray.org_x = origin.x(); rh.ray.org_y = origin.y(); rh.ray.org_z = origin.z();
-  rh.ray.dir_x = dir.x(); rh.ray.dir_y = dir.y(); rh.ray.dir_z = dir.z();
-  rh.ray.tnear = 0.0f;
-  rh.ray.tfar = std::numeric_limits<float>::infinity();
-  rh.ray.time = 0.0f;
-  rh.ray.mask = 0xFFFFFFFF;
-  rh.ray.id = 0;
-  rh.ray.flags = 0;
-  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+  RTCRayHit rh = scene::MakeRayHit(origin, dir);
   rtcIntersect1(posed.scene.get(), &context, &rh);
   if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) {
     *label = TruthLabel::kNothing;
@@ -137,17 +127,8 @@ Eigen::Vector3f Simulator::Trace(const PosedScene& posed, const Eigen::Vector3f&
     return site_->Shade(rh.hit.geomID, rh.hit.primID, p, n, footprint);
   }
   *label = TruthLabel::kMachine;
-  const scene::TriangleMesh& mesh = machine_->links()[link].visual;
-  Eigen::Vector3f albedo = mesh.base_color;
-  if (mesh.texture && !mesh.uvs.empty()) {
-    const std::uint32_t* tri = mesh.indices.data() + 3 * rh.hit.primID;
-    const float w0 = 1.0f - rh.hit.u - rh.hit.v;
-    const Eigen::Vector2f uv = w0 * mesh.uvs[tri[0]] + rh.hit.u * mesh.uvs[tri[1]] + rh.hit.v * mesh.uvs[tri[2]];
-    const cv::Mat& tex = mesh.texture->rgb;
-    albedo = scene::SampleBilinear(tex, (uv.x() - std::floor(uv.x())) * tex.cols,
-                                   (1.0f - (uv.y() - std::floor(uv.y()))) * tex.rows) / 255.0f;
-  }
-  return (albedo * Site::Lighting(n) * 255.0f).cwiseMin(255.0f);
+  const Eigen::Vector3f albedo = machine_->links()[link].visual.AlbedoAt(rh.hit.primID, rh.hit.u, rh.hit.v);
+  return (albedo * Site::Lighting(n)).cwiseMin(255.0f);
 }
 
 absl::StatusOr<cv::Mat> Simulator::RenderCamera(int camera, const scene::JointAngles& angles,

@@ -137,7 +137,7 @@ float FilteredEven(float p, float w) {
     const float period = std::floor(t / 2.0f);
     return period + std::min((t - 2.0f * period), 1.0f);
   };
-  if (w < 1e-6f) return std::fmod(std::floor(p), 2.0f) == 0.0f || std::fmod(std::floor(p), 2.0f) == -0.0f ? 1.0f : 0.0f;
+  if (w < 1e-6f) return (static_cast<long>(std::floor(p)) % 2 == 0) ? 1.0f : 0.0f;
   return (integral(p + 0.5f * w) - integral(p - 0.5f * w)) / w;
 }
 
@@ -242,7 +242,7 @@ Eigen::Vector3f Site::GroundAlbedo(float x, float y, float footprint_m) const {
 
 Eigen::Vector3f Site::Shade(unsigned geom_id, unsigned prim, const Eigen::Vector3f& p, const Eigen::Vector3f& n,
                             float footprint_m) const {
-  Eigen::Vector3f albedo;
+  Eigen::Vector3f albedo = Eigen::Vector3f::Constant(0.5f);
   switch (geometries_.at(geom_id).material) {
     case Material::kGround:
       albedo = GroundAlbedo(p.x(), p.y(), footprint_m);

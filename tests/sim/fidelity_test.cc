@@ -10,41 +10,12 @@
 #include <gtest/gtest.h>
 
 #include "sim/sim_rig.h"
+#include "sim_world.h"
 
 namespace excaview::sim {
 namespace {
 
-class FidelityTest : public ::testing::Test {
- protected:
-  static void SetUpTestSuite() {
-    auto device = scene::EmbreeDevice::Create();
-    ASSERT_TRUE(device.ok());
-    device_ = new std::shared_ptr<scene::EmbreeDevice>(*device);
-    rig_ = new scene::Rig(MakeSimulatedRig(EXCAVIEW_ASSETS_DIR, 512));
-    auto sim = Simulator::Create(*rig_, *device_);
-    ASSERT_TRUE(sim.ok()) << sim.status();
-    sim_ = sim->release();
-    auto renderer = scene::Renderer::Create(*rig_, *device_);
-    ASSERT_TRUE(renderer.ok()) << renderer.status();
-    renderer_ = renderer->release();
-  }
-  static void TearDownTestSuite() {
-    delete renderer_;
-    delete sim_;
-    delete rig_;
-    delete device_;
-  }
-
-  static std::shared_ptr<scene::EmbreeDevice>* device_;
-  static scene::Rig* rig_;
-  static Simulator* sim_;
-  static scene::Renderer* renderer_;
-};
-
-std::shared_ptr<scene::EmbreeDevice>* FidelityTest::device_ = nullptr;
-scene::Rig* FidelityTest::rig_ = nullptr;
-Simulator* FidelityTest::sim_ = nullptr;
-scene::Renderer* FidelityTest::renderer_ = nullptr;
+using FidelityTest = SimWorldTest<512>;
 
 void Print(const char* what, double t, const FidelityReport& r) {
   std::printf("%s t=%.1f s: occluded %ld px, recoverable %ld px, restored %.1f %% of occluded, %.1f %% of "
@@ -67,18 +38,26 @@ void Print(const char* what, double t, const FidelityReport& r) {
 // Instants of the digging cycle: reaching out, digging, lifting, swinging, dumping, back.
 constexpr double kTimes[] = {1.0, 4.0, 7.5, 10.0, 12.5, 15.5};
 
-TEST_F(FidelityTest, ArmRemovalRestoresWhatAnUnblockedCameraSees) {
+// Sums the measures over kTimes in a 21 m x 21 m bird's-eye view.
+FidelityReport OverTheCycle(const Simulator& sim, const scene::Renderer& renderer, scene::RenderMode mode) {
   FidelityReport total;
   for (double t : kTimes) {
     FidelityOptions options;
     options.time_s = t;
     options.size_px = 700;
     options.metres_per_pixel = 0.03;
-    auto report = EvaluateFidelity(*sim_, *renderer_, options);
-    ASSERT_TRUE(report.ok()) << report.status();
-    Print("proposed", t, *report);
+    options.judged_mode = mode;
+    auto report = EvaluateFidelity(sim, renderer, options);
+    EXPECT_TRUE(report.ok()) << report.status();
+    if (!report.ok()) break;
+    Print(mode == scene::RenderMode::kProposed ? "proposed" : "conventional", t, *report);
     total.Accumulate(*report);
   }
+  return total;
+}
+
+TEST_F(FidelityTest, ArmRemovalRestoresWhatAnUnblockedCameraSees) {
+  const FidelityReport total = OverTheCycle(*sim_, *renderer_, scene::RenderMode::kProposed);
   Print("proposed, all instants", 0.0, total);
   // The arm really hides ground in the conventional image over the cycle.
   EXPECT_GT(total.occluded_px, 5000);
@@ -88,17 +67,7 @@ TEST_F(FidelityTest, ArmRemovalRestoresWhatAnUnblockedCameraSees) {
 }
 
 TEST_F(FidelityTest, FailsWhenOcclusionHandlingIsOff) {
-  FidelityReport total;
-  for (double t : kTimes) {
-    FidelityOptions options;
-    options.time_s = t;
-    options.size_px = 700;
-    options.metres_per_pixel = 0.03;
-    options.judged_mode = scene::RenderMode::kConventional;
-    auto report = EvaluateFidelity(*sim_, *renderer_, options);
-    ASSERT_TRUE(report.ok()) << report.status();
-    total.Accumulate(*report);
-  }
+  const FidelityReport total = OverTheCycle(*sim_, *renderer_, scene::RenderMode::kConventional);
   Print("conventional, all instants", 0.0, total);
   // Without arm removal the arm stays where it was: the same checks must fail.
   EXPECT_GT(total.occluded_px, 5000);

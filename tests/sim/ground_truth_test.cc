@@ -7,41 +7,14 @@
 #include "calib/calib_io.h"
 #include "sim/fidelity.h"
 #include "sim/sim_rig.h"
+#include "sim_world.h"
 
 namespace excaview::sim {
 namespace {
 
 // 1024 px cameras: the 512 px test rig resolves too little of the ground's texture for an image
 // comparison at 2 cm per pixel, and 2048 px would take the test suite several times longer.
-class GroundTruthTest : public ::testing::Test {
- protected:
-  static void SetUpTestSuite() {
-    auto device = scene::EmbreeDevice::Create();
-    ASSERT_TRUE(device.ok());
-    device_ = new std::shared_ptr<scene::EmbreeDevice>(*device);
-    rig_ = new scene::Rig(MakeSimulatedRig(EXCAVIEW_ASSETS_DIR, 1024));
-    auto sim = Simulator::Create(*rig_, *device_);
-    ASSERT_TRUE(sim.ok()) << sim.status();
-    sim_ = sim->release();
-    auto renderer = scene::Renderer::Create(*rig_, *device_);
-    ASSERT_TRUE(renderer.ok()) << renderer.status();
-    renderer_ = renderer->release();
-  }
-  static void TearDownTestSuite() {
-    delete renderer_;
-    delete sim_;
-    delete rig_;
-    delete device_;
-  }
-  static std::shared_ptr<scene::EmbreeDevice>* device_;
-  static scene::Rig* rig_;
-  static Simulator* sim_;
-  static scene::Renderer* renderer_;
-};
-std::shared_ptr<scene::EmbreeDevice>* GroundTruthTest::device_ = nullptr;
-scene::Rig* GroundTruthTest::rig_ = nullptr;
-Simulator* GroundTruthTest::sim_ = nullptr;
-scene::Renderer* GroundTruthTest::renderer_ = nullptr;
+using GroundTruthTest = SimWorldTest<1024>;
 
 TEST_F(GroundTruthTest, FlatGroundMatchesTheTruth) {
   FidelityOptions options;
