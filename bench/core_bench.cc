@@ -5,6 +5,7 @@
 // benchmark. Ratios are printed from measurements taken side by side in this one run.
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <memory>
 
 #include <benchmark/benchmark.h>
@@ -70,6 +71,7 @@ void BM_OcclusionPass(benchmark::State& state) {
   state.counters["dome_vertices"] = static_cast<double>(w.renderer->dome().num_vertices());
   state.counters["pairs"] = static_cast<double>(stats.candidate_vertices);
   state.counters["rays"] = static_cast<double>(stats.rays_cast);
+  state.counters["blocked"] = static_cast<double>(stats.rays_blocked);
 }
 BENCHMARK(BM_OcclusionPass)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
@@ -92,6 +94,22 @@ void BM_RenderProposed1280x720(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_RenderProposed1280x720)->Arg(0)->Arg(1)->ArgName("birdseye")->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// A viewer holding still: dome hits and projections come from its view cache, only the tiles
+// the machine can cover are traced. Per frame the masks and images change, as in the server.
+void BM_RenderProposed1280x720Cached(benchmark::State& state) {
+  World& w = GetWorld();
+  auto view = scene::ViewPreset(state.range(0) ? "birdseye" : "rear", 1280, 720);
+  cv::Mat rgb;
+  scene::ViewCache cache;
+  w.renderer->Render(*w.frame, *view, {}, &rgb, &cache);  // warm up
+  for (auto _ : state) {
+    w.renderer->Render(*w.frame, *view, {scene::RenderMode::kProposed, scene::ArmStyle::kSolid}, &rgb, &cache);
+    benchmark::DoNotOptimize(rgb.data);
+  }
+  state.counters["cache_MB"] = cache.Bytes() / 1e6;
+}
+BENCHMARK(BM_RenderProposed1280x720Cached)->Arg(0)->Arg(1)->ArgName("birdseye")->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
 void BM_JpegEncode1280x720(benchmark::State& state) {
   World& w = GetWorld();
@@ -124,22 +142,26 @@ void PrintRatios() {
     tbb::global_control one_core(tbb::global_control::max_allowed_parallelism, 1);
     culled = time_ms([&] { scene::RunOcclusionPass(w.renderer->dome_camera_map(), w.frame->occluder_scene.get(), w.spheres, &mask); }, 50);
   }
-  double brute;
-  {
+  // EXCAVIEW_BENCH_QUICK=1 skips the brute force (half a minute).
+  double brute = 0.0;
+  if (std::getenv("EXCAVIEW_BENCH_QUICK") == nullptr) {
     tbb::global_control one_core(tbb::global_control::max_allowed_parallelism, 1);
     brute = time_ms([&] { scene::RunBruteForceOcclusion(w.renderer->dome(), w.renderer->dome_camera_map(), w.hull_triangles, &mask); }, 1);
   }
   auto view = scene::ViewPreset("rear", 1280, 720);
   cv::Mat rgb;
   const double render = time_ms([&] { w.renderer->Render(*w.frame, *view, {}, &rgb); }, 20);
+  scene::ViewCache cache;
+  const double cached = time_ms([&] { w.renderer->Render(*w.frame, *view, {}, &rgb, &cache); }, 50);
   scene::JpegCodec codec;
   std::vector<std::uint8_t> bytes;
   const double encode = time_ms([&] { (void)codec.Encode(rgb, 85, &bytes); }, 50);
   std::printf("\nside by side, one process:\n");
   std::printf("  occlusion pass (1 core): %.2f ms, seed 000's brute force against all %zu hull triangles "
               "(1 core): %.0f ms, speed-up %.0fx\n", culled, w.hull_triangles.size() / 3, brute, brute / culled);
-  std::printf("  proposed 1280x720 frame (all cores): %.2f ms, TurboJPEG encode q85: %.2f ms, ratio %.2f\n", render,
-              encode, render / encode);
+  std::printf("  proposed 1280x720 rear frame (2 cores): %.2f ms without view cache, %.2f ms with (still viewer); "
+              "TurboJPEG encode q85 (1 core): %.2f ms; cached shading / encode = %.2f\n",
+              render, cached, encode, cached / encode);
 }
 
 }  // namespace

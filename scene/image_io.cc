@@ -92,24 +92,4 @@ absl::StatusOr<cv::Mat> ReadImage(const std::filesystem::path& path) {
   return rgb;
 }
 
-Eigen::Vector3f SampleBilinear(const cv::Mat& rgb, float u, float v) {
-  const float x = u - 0.5f;
-  const float y = v - 0.5f;
-  const int x0 = std::clamp(static_cast<int>(std::floor(x)), 0, rgb.cols - 1);
-  const int y0 = std::clamp(static_cast<int>(std::floor(y)), 0, rgb.rows - 1);
-  const int x1 = std::min(x0 + 1, rgb.cols - 1);
-  const int y1 = std::min(y0 + 1, rgb.rows - 1);
-  const float fx = std::clamp(x - static_cast<float>(x0), 0.0f, 1.0f);
-  const float fy = std::clamp(y - static_cast<float>(y0), 0.0f, 1.0f);
-  const std::uint8_t* r0 = rgb.ptr<std::uint8_t>(y0);
-  const std::uint8_t* r1 = rgb.ptr<std::uint8_t>(y1);
-  Eigen::Vector3f out;
-  for (int ch = 0; ch < 3; ++ch) {
-    const float a = r0[3 * x0 + ch] + fx * (r0[3 * x1 + ch] - r0[3 * x0 + ch]);
-    const float b = r1[3 * x0 + ch] + fx * (r1[3 * x1 + ch] - r1[3 * x0 + ch]);
-    out[ch] = a + fy * (b - a);
-  }
-  return out;
-}
-
 }  // namespace excaview::scene

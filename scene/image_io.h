@@ -2,6 +2,7 @@
 // for PNG. Images inside the project are RGB8 cv::Mats (CV_8UC3, R first).
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <filesystem>
 #include <vector>
@@ -32,7 +33,27 @@ class JpegCodec {
 };
 
 // Bilinear RGB sample at continuous pixel (u, v) (pixel centres at +0.5), clamped at borders.
-Eigen::Vector3f SampleBilinear(const cv::Mat& rgb, float u, float v);
+// Inline: it runs once or twice per output pixel.
+inline Eigen::Vector3f SampleBilinear(const cv::Mat& rgb, float u, float v) {
+  const float x = std::max(u - 0.5f, 0.0f);
+  const float y = std::max(v - 0.5f, 0.0f);
+  const int x0 = std::min(static_cast<int>(x), rgb.cols - 1);
+  const int y0 = std::min(static_cast<int>(y), rgb.rows - 1);
+  const int x1 = std::min(x0 + 1, rgb.cols - 1);
+  const int y1 = std::min(y0 + 1, rgb.rows - 1);
+  const float fx = std::min(x - static_cast<float>(x0), 1.0f);
+  const float fy = std::min(y - static_cast<float>(y0), 1.0f);
+  const std::uint8_t* r0 = rgb.data + static_cast<size_t>(y0) * rgb.step;
+  const std::uint8_t* r1 = rgb.data + static_cast<size_t>(y1) * rgb.step;
+  const std::uint8_t* a = r0 + 3 * x0;
+  const std::uint8_t* b = r0 + 3 * x1;
+  const std::uint8_t* c = r1 + 3 * x0;
+  const std::uint8_t* d = r1 + 3 * x1;
+  const float w00 = (1.0f - fx) * (1.0f - fy), w10 = fx * (1.0f - fy), w01 = (1.0f - fx) * fy, w11 = fx * fy;
+  return {w00 * a[0] + w10 * b[0] + w01 * c[0] + w11 * d[0],
+          w00 * a[1] + w10 * b[1] + w01 * c[1] + w11 * d[1],
+          w00 * a[2] + w10 * b[2] + w01 * c[2] + w11 * d[2]};
+}
 
 // Writes RGB8 as .png or .jpg/.jpeg by the path's extension (quality for JPEG).
 absl::Status WriteImage(const std::filesystem::path& path, const cv::Mat& rgb, int jpeg_quality = 90);

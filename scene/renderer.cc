@@ -37,6 +37,7 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
   }
   ScenePtr fixed_scene = r->device_->MakeInstanceScene(fixed);
   r->map_ = DomeCameraMap::Build(r->dome_, rig.cameras, fixed.empty() ? nullptr : fixed_scene.get());
+  for (const MachineLink& link : r->machine_->links()) r->link_bounds_.push_back(link.visual.Bounds());
   for (const RigCamera& cam : rig.cameras) {
     r->cam_from_upper_.push_back(cam.cam_from_upper().matrix().topRows<3>().cast<float>());
   }
@@ -82,7 +83,7 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const J
 }
 
 void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
-                      cv::Mat* rgb) const {
+                      cv::Mat* rgb, ViewCache* cache) const {
   rgb->create(view.height, view.width, CV_8UC3);
   const Eigen::Isometry3d upper_from_view =
       view.frame == ViewFrame::kUpper ? view.parent_from_view
@@ -93,6 +94,19 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
   RTCScene scene = options.arm == ArmStyle::kHidden ? dome_scene_.get() : frame.render_scene.get();
   const float theta_th = static_cast<float>(rig_.blend.theta_th_rad);
   const int num_cameras = static_cast<int>(rig_.cameras.size());
+
+  // Seed 000 Eq. 5-6 for the two cameras with the smallest incidence angles (-1: none).
+  auto blend = [&](int c0, const Eigen::Vector2f& px0, float theta0, int c1, const Eigen::Vector2f& px1,
+                   float theta1) -> Eigen::Vector3f {
+    if (c0 < 0) return Eigen::Vector3f::Zero();
+    const Eigen::Vector3f a = SampleBilinear(frame.images[c0], px0.x(), px0.y());
+    if (c1 < 0) return a;
+    const float alpha = BlendAlpha(theta1 - theta0, theta_th);
+    if (alpha >= 1.0f) return a;
+    return alpha * a + (1.0f - alpha) * SampleBilinear(frame.images[c1], px1.x(), px1.y());
+  };
+
+  if (cache != nullptr && !cache->Matches(view, upper_from_view)) BuildViewCache(view, upper_from_view, cache);
 
   // Colour of a dome point, or black where no allowed camera images it.
   auto shade_dome = [&](const Eigen::Vector3f& p, unsigned prim) -> Eigen::Vector3f {
@@ -116,13 +130,28 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
         best[1] = c; best_theta[1] = theta; best_px[1] = px;
       }
     }
-    if (best[0] < 0) return Eigen::Vector3f::Zero();
-    const Eigen::Vector3f a = SampleBilinear(frame.images[best[0]], static_cast<float>(best_px[0].x()), static_cast<float>(best_px[0].y()));
-    if (best[1] < 0) return a;
-    const float alpha = BlendAlpha(best_theta[1] - best_theta[0], theta_th);  // Eq. 5-6
-    if (alpha >= 1.0f) return a;
-    const Eigen::Vector3f b = SampleBilinear(frame.images[best[1]], static_cast<float>(best_px[1].x()), static_cast<float>(best_px[1].y()));
-    return alpha * a + (1.0f - alpha) * b;
+    return blend(best[0], best_px[0].cast<float>(), best_theta[0], best[1], best_px[1].cast<float>(), best_theta[1]);
+  };
+
+  // The same from a view cache: the candidates are sorted by incidence, so the first two that
+  // the mask allows are the two with the smallest angles.
+  auto shade_cached = [&](size_t pixel) -> Eigen::Vector3f {
+    const std::uint32_t prim = cache->triangle[pixel];
+    if (prim == ViewCache::kNoHit) return Eigen::Vector3f::Zero();
+    const std::uint32_t* tri = dome_.indices.data() + 3 * prim;
+    const CameraMask allowed = mask[tri[0]] & mask[tri[1]] & mask[tri[2]];
+    const ViewCache::Candidate* c = &cache->candidates[pixel * ViewCache::kMaxCandidates];
+    const ViewCache::Candidate* found[2] = {nullptr, nullptr};
+    for (int k = 0, n = cache->count[pixel]; k < n && !found[1]; ++k) {
+      if (allowed & (1u << c[k].camera)) (found[0] ? found[1] : found[0]) = &c[k];
+    }
+    auto px = [](const ViewCache::Candidate* f) {
+      return Eigen::Vector2f(f->u / ViewCache::kPixelScale, f->v / ViewCache::kPixelScale);
+    };
+    auto theta = [](const ViewCache::Candidate* f) { return f->incidence / ViewCache::kIncidenceScale; };
+    if (!found[0]) return Eigen::Vector3f::Zero();
+    if (!found[1]) return blend(found[0]->camera, px(found[0]), theta(found[0]), -1, {}, 0.0f);
+    return blend(found[0]->camera, px(found[0]), theta(found[0]), found[1]->camera, px(found[1]), theta(found[1]));
   };
 
   auto trace_dome = [&](const Eigen::Vector3f& o, const Eigen::Vector3f& d) -> Eigen::Vector3f {
@@ -145,18 +174,19 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     return albedo * std::min(shade, 1.0f);
   };
 
-  // Pixels the machine can cover: its links' boxes projected into the view. Everywhere else
-  // the ray only needs the dome's own (single-level) BVH.
-  int mx0 = 0, my0 = 0, mx1 = -1, my1 = -1;
+  // Pixels the machine can cover: each link's box projected into the view. Everywhere else
+  // the ray only needs the dome's own (single-level) BVH, or with a view cache no ray at all.
+  struct Rect { int x0, y0, x1, y1; };
+  std::vector<Rect> machine_rects;
   if (scene != dome_scene_.get()) {
     const Eigen::Isometry3d view_from_upper = upper_from_view.inverse();
-    double u0 = 1e30, v0 = 1e30, u1 = -1e30, v1 = -1e30;
-    bool everywhere = false;
-    for (size_t l = 0; l < machine_->links().size() && !everywhere; ++l) {
+    for (size_t l = 0; l < machine_->links().size(); ++l) {
       const TriangleMesh& mesh = machine_->links()[l].visual;
       if (mesh.num_triangles() == 0) continue;
-      const Eigen::AlignedBox3f box = mesh.Bounds();
-      for (int corner = 0; corner < 8; ++corner) {
+      const Eigen::AlignedBox3f& box = link_bounds_[l];
+      double u0 = 1e30, v0 = 1e30, u1 = -1e30, v1 = -1e30;
+      bool everywhere = false;
+      for (int corner = 0; corner < 8 && !everywhere; ++corner) {
         const Eigen::Vector3d p = view_from_upper * (frame.upper_from_links[l] * box.corner(static_cast<Eigen::AlignedBox3f::CornerType>(corner)).cast<double>());
         double u, v;
         if (view.projection == Projection::kPinhole) {
@@ -169,16 +199,20 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
         }
         u0 = std::min(u0, u); v0 = std::min(v0, v); u1 = std::max(u1, u); v1 = std::max(v1, v);
       }
-    }
-    if (everywhere) {
-      mx0 = 0; my0 = 0; mx1 = view.width - 1; my1 = view.height - 1;
-    } else if (u1 >= u0) {
-      mx0 = std::max(0, static_cast<int>(std::floor(u0)) - 1);
-      my0 = std::max(0, static_cast<int>(std::floor(v0)) - 1);
-      mx1 = std::min(view.width - 1, static_cast<int>(std::ceil(u1)) + 1);
-      my1 = std::min(view.height - 1, static_cast<int>(std::ceil(v1)) + 1);
+      if (everywhere) {
+        machine_rects.push_back({0, 0, view.width - 1, view.height - 1});
+      } else {
+        machine_rects.push_back({static_cast<int>(std::max(-1.0, std::floor(u0) - 1)), static_cast<int>(std::max(-1.0, std::floor(v0) - 1)),
+                                 static_cast<int>(std::min<double>(view.width, std::ceil(u1) + 1)),
+                                 static_cast<int>(std::min<double>(view.height, std::ceil(v1) + 1))});
+      }
     }
   }
+  auto machine_can_cover = [&](int x0, int y0, int x1, int y1) {
+    for (const Rect& r : machine_rects)
+      if (x1 >= r.x0 && x0 <= r.x1 && y1 >= r.y0 && y0 <= r.y1) return true;
+    return false;
+  };
 
   // 4 x 4 pixel tiles traced as one packet of 16 coherent rays.
   constexpr int kTile = 4;
@@ -192,7 +226,18 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
-        const bool machine_tile = x0 + kTile - 1 >= mx0 && x0 <= mx1 && y0 + kTile - 1 >= my0 && y0 <= my1;
+        const bool machine_tile = machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
+        if (cache != nullptr && !machine_tile) {
+          // Nothing but the dome can be here: no ray at all.
+          for (int y = y0; y < std::min(y0 + kTile, view.height); ++y) {
+            std::uint8_t* out = rgb->ptr<std::uint8_t>(y);
+            for (int x = x0; x < std::min(x0 + kTile, view.width); ++x) {
+              const Eigen::Vector3f color = shade_cached(static_cast<size_t>(y) * view.width + x);
+              for (int ch = 0; ch < 3; ++ch) out[3 * x + ch] = static_cast<std::uint8_t>(std::clamp(color[ch] + 0.5f, 0.0f, 255.0f));
+            }
+          }
+          continue;
+        }
         RTCScene tile_scene = machine_tile ? scene : dome_scene_.get();
         for (int i = 0; i < 16; ++i) {
           const int x = x0 + i % kTile, y = y0 + i / kTile;
@@ -223,8 +268,9 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
           if (packet.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID) {
             const unsigned inst = packet.hit.instID[0][i];
             const bool dome_hit = tile_scene == dome_scene_.get() || frame.render_instance_link[inst] < 0;
+            const size_t pixel = static_cast<size_t>(y) * view.width + x;
             if (dome_hit) {
-              color = shade_dome(o + packet.ray.tfar[i] * d, packet.hit.primID[i]);
+              color = cache ? shade_cached(pixel) : shade_dome(o + packet.ray.tfar[i] * d, packet.hit.primID[i]);
             } else {
               RTCRayHit rh;
               rh.hit.primID = packet.hit.primID[i];
@@ -235,7 +281,8 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
               rh.hit.Ng_z = packet.hit.Ng_z[i];
               const Eigen::Vector3f machine = shade_machine(frame.render_instance_link[inst], rh, d);
               if (options.arm == ArmStyle::kGhost) {
-                color = options.ghost_opacity * machine + (1.0f - options.ghost_opacity) * trace_dome(o, d);
+                color = options.ghost_opacity * machine +
+                        (1.0f - options.ghost_opacity) * (cache ? shade_cached(pixel) : trace_dome(o, d));
               } else {
                 color = machine;
               }
@@ -246,6 +293,68 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
           out[1] = static_cast<std::uint8_t>(std::clamp(color.y() + 0.5f, 0.0f, 255.0f));
           out[2] = static_cast<std::uint8_t>(std::clamp(color.z() + 0.5f, 0.0f, 255.0f));
         }
+      }
+    }
+  });
+}
+
+bool ViewCache::Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_from_v) const {
+  return v.width == view.width && v.height == view.height && v.projection == view.projection &&
+         v.horizontal_fov_deg == view.horizontal_fov_deg && v.metres_per_pixel == view.metres_per_pixel &&
+         upper_from_v.matrix() == upper_from_view && static_cast<size_t>(v.width) * v.height == triangle.size();
+}
+
+size_t ViewCache::Bytes() const {
+  return triangle.size() * sizeof(std::uint32_t) + count.size() + candidates.size() * sizeof(Candidate);
+}
+
+void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const {
+  const size_t n = static_cast<size_t>(view.width) * view.height;
+  cache->view = view;
+  cache->upper_from_view = upper_from_view.matrix();
+  cache->triangle.assign(n, ViewCache::kNoHit);
+  cache->count.assign(n, 0);
+  cache->candidates.resize(n * ViewCache::kMaxCandidates);
+  const Eigen::Matrix3f rot = upper_from_view.linear().cast<float>();
+  const Eigen::Vector3f trans = upper_from_view.translation().cast<float>();
+  const int num_cameras = static_cast<int>(rig_.cameras.size());
+  tbb::parallel_for(tbb::blocked_range<int>(0, view.height, 4), [&](const tbb::blocked_range<int>& rows) {
+    RTCIntersectContext context;
+    for (int y = rows.begin(); y != rows.end(); ++y) {
+      for (int x = 0; x < view.width; ++x) {
+        const size_t pixel = static_cast<size_t>(y) * view.width + x;
+        Eigen::Vector3d o_view, d_view;
+        view.RayInView(x + 0.5, y + 0.5, &o_view, &d_view);
+        const Eigen::Vector3f o = rot * o_view.cast<float>() + trans;
+        const Eigen::Vector3f d = rot * d_view.cast<float>();
+        rtcInitIntersectContext(&context);
+        RTCRayHit rh = MakeRayHit(o, d);
+        rtcIntersect1(dome_scene_.get(), &context, &rh);
+        if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) continue;
+        cache->triangle[pixel] = rh.hit.primID;
+        const Eigen::Vector3f p = o + rh.ray.tfar * d;
+        const std::uint32_t* tri = dome_.indices.data() + 3 * rh.hit.primID;
+        const CameraMask in_view = map_.fov_mask[tri[0]] & map_.fov_mask[tri[1]] & map_.fov_mask[tri[2]];
+        std::pair<float, ViewCache::Candidate> found[kMaxCameras];
+        int num_found = 0;
+        for (int c = 0; c < num_cameras; ++c) {
+          if (!(in_view & (1u << c))) continue;
+          const Eigen::Vector3f q = cam_from_upper_[c].leftCols<3>() * p + cam_from_upper_[c].col(3);
+          Eigen::Vector2d px;
+          const calib::CameraModel& model = rig_.cameras[c].model;
+          if (!model.ImgFromCam(q.cast<double>(), &px) || !model.InImage(px)) continue;
+          const float theta = std::atan2(std::sqrt(q.x() * q.x() + q.y() * q.y()), q.z());  // Eq. 4
+          ViewCache::Candidate cand;
+          cand.camera = static_cast<std::uint8_t>(c);
+          cand.u = static_cast<std::uint16_t>(std::lround(px.x() * ViewCache::kPixelScale));
+          cand.v = static_cast<std::uint16_t>(std::lround(px.y() * ViewCache::kPixelScale));
+          cand.incidence = static_cast<std::uint16_t>(std::lround(std::clamp(theta, 0.0f, 3.2f) * ViewCache::kIncidenceScale));
+          found[num_found++] = {theta, cand};
+        }
+        std::sort(found, found + num_found, [](const auto& a, const auto& b) { return a.first < b.first; });
+        const int keep = std::min(num_found, ViewCache::kMaxCandidates);
+        for (int k = 0; k < keep; ++k) cache->candidates[pixel * ViewCache::kMaxCandidates + k] = found[k].second;
+        cache->count[pixel] = static_cast<std::uint8_t>(keep);
       }
     }
   });

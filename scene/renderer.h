@@ -40,6 +40,32 @@ struct RenderOptions {
   float ghost_opacity = 0.35f;
 };
 
+// What does not change while a viewer holds still: per pixel, the dome triangle its ray hits
+// and where that point lands in each camera that images it (the best kMaxCandidates by
+// incidence angle, sorted). With it a frame costs a mask test and one or two texture samples
+// per pixel; only pixels the machine can cover are traced again. About 37 bytes per pixel.
+struct ViewCache {
+  static constexpr int kMaxCandidates = 4;
+  struct Candidate {
+    std::uint8_t camera;
+    std::uint16_t u, v;      // pixel in the camera, 1/16 px fixed point
+    std::uint16_t incidence; // radians * kIncidenceScale
+  };
+  static constexpr float kPixelScale = 16.0f;
+  static constexpr float kIncidenceScale = 65535.0f / 3.2f;
+
+  // The view it was built for, in the upper frame.
+  Eigen::Matrix4d upper_from_view = Eigen::Matrix4d::Zero();
+  VirtualCamera view;
+  std::vector<std::uint32_t> triangle;  // per pixel; kNoHit where the ray leaves the dome
+  std::vector<std::uint8_t> count;      // candidates per pixel
+  std::vector<Candidate> candidates;    // kMaxCandidates per pixel
+  static constexpr std::uint32_t kNoHit = 0xFFFFFFFFu;
+
+  bool Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_from_v) const;
+  size_t Bytes() const;
+};
+
 // One sensor frame, ready to render.
 struct FrameState {
   JointAngles joint_angles;                       // validated
@@ -65,8 +91,10 @@ class Renderer {
                                                                  std::vector<cv::Mat> images) const;
 
   // Renders into `rgb` (resized to the view, RGB8). The view must be valid.
+  // With `cache` (one per viewer), dome hits and camera projections are reused across frames
+  // while the view stays where it was in the upper frame; the cache rebuilds itself otherwise.
   void Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
-              cv::Mat* rgb) const;
+              cv::Mat* rgb, ViewCache* cache = nullptr) const;
 
   const Rig& rig() const { return rig_; }
   const MachineModel& machine() const { return *machine_; }
@@ -77,6 +105,7 @@ class Renderer {
 
  private:
   Renderer() = default;
+  void BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const;
 
   Rig rig_;
   std::shared_ptr<EmbreeDevice> device_;
@@ -86,6 +115,7 @@ class Renderer {
   ScenePtr dome_scene_;
   DomeCameraMap map_;
   std::vector<Eigen::Matrix<float, 3, 4>> cam_from_upper_;  // per camera
+  std::vector<Eigen::AlignedBox3f> link_bounds_;            // visual mesh bounds, link frame
 };
 
 // Seed 000 Eq. 6: weight of the camera with the smaller incidence angle, given the difference

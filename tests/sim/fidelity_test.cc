@@ -118,5 +118,37 @@ TEST_F(FidelityTest, MachineIsDrawnWhereTheTruthSeesIt) {
   }
 }
 
+// A viewer's cache of dome hits and camera projections changes nothing but the speed: the
+// cached render matches the direct one, frame after frame, and follows the view when it moves.
+TEST_F(FidelityTest, ViewCacheRendersWhatTheDirectPathRenders) {
+  scene::ViewCache cache;
+  for (double t : {7.5, 10.0}) {
+    const scene::JointAngles angles = DiggingCycle::At(t);
+    auto images = sim_->RenderCameras(angles);
+    ASSERT_TRUE(images.ok());
+    auto frame = renderer_->PrepareFrame(angles, *images);
+    ASSERT_TRUE(frame.ok());
+    for (const char* preset : {"rear", "birdseye"}) {
+      auto view = scene::ViewPreset(preset, 400, 240, 0.05);
+      ASSERT_TRUE(view.ok());
+      for (auto mode : {scene::RenderMode::kProposed, scene::RenderMode::kConventional}) {
+        for (auto arm : {scene::ArmStyle::kSolid, scene::ArmStyle::kGhost, scene::ArmStyle::kHidden}) {
+          cv::Mat direct, cached, diff;
+          renderer_->Render(**frame, *view, {mode, arm}, &direct);
+          renderer_->Render(**frame, *view, {mode, arm}, &cached, &cache);
+          cv::absdiff(direct, cached, diff);
+          double worst = 0.0;
+          cv::minMaxLoc(diff.reshape(1), nullptr, &worst);
+          // Cached projections are rounded to 1/16 px: a level or two at sharp edges.
+          EXPECT_LE(worst, 12.0) << preset << " t=" << t;
+          EXPECT_LT(cv::mean(diff)[0], 0.3) << preset << " t=" << t;
+          EXPECT_TRUE(cache.Matches(*view, view->parent_from_view));
+        }
+      }
+    }
+  }
+  EXPECT_GT(cache.Bytes(), 400u * 240u * 30u);
+}
+
 }  // namespace
 }  // namespace excaview::sim
