@@ -5,30 +5,43 @@
 namespace excaview::scene {
 namespace {
 
-// Triangles are assigned to slices by centroid, and each slice's sphere bounds all three
-// vertices of its triangles, so every triangle lies inside its slice's (convex) sphere.
-std::vector<BoundingSphere> SliceSpheres(const TriangleMesh& mesh, int slices) {
+// The hull is cut into a grid of roughly cubic cells (about `cells` of them, more along the
+// longer axes): a long boom gets a row of small spheres, the wide crawler a grid, so each
+// sphere's cone seen from a nearby camera stays narrow. Triangles are assigned to cells by
+// centroid and each cell's sphere bounds all three vertices of its triangles, so every triangle
+// lies inside its cell's (convex) sphere.
+std::vector<BoundingSphere> CellSpheres(const TriangleMesh& mesh, int cells) {
   std::vector<BoundingSphere> spheres;
   if (mesh.num_triangles() == 0) return spheres;
   const Eigen::AlignedBox3f box = mesh.Bounds();
-  int axis = 0;
-  box.sizes().maxCoeff(&axis);
-  const float lo = box.min()[axis];
-  const float extent = std::max(box.sizes()[axis], 1e-6f);
-  std::vector<std::vector<std::uint32_t>> members(slices);
+  const Eigen::Vector3f extent = box.sizes().cwiseMax(1e-3f);
+  const float edge = std::cbrt(extent.prod() / static_cast<float>(cells));
+  Eigen::Vector3i n;
+  for (int k = 0; k < 3; ++k) n[k] = std::max(1, static_cast<int>(std::lround(extent[k] / edge)));
+  // Flat or thin parts round some axes to 1 cell: spend the budget on the others.
+  while (n.prod() < cells / 2) {
+    int k = 0;
+    (extent.array() / n.cast<float>().array()).maxCoeff(&k);
+    ++n[k];
+  }
+  std::vector<std::vector<std::uint32_t>> members(n.prod());
   for (size_t t = 0; t < mesh.num_triangles(); ++t) {
     const Eigen::Vector3f centroid = (mesh.positions[mesh.indices[3 * t]] +
                                       mesh.positions[mesh.indices[3 * t + 1]] +
                                       mesh.positions[mesh.indices[3 * t + 2]]) / 3.0f;
-    const int s = std::clamp(static_cast<int>((centroid[axis] - lo) / extent * slices), 0, slices - 1);
-    members[s].push_back(static_cast<std::uint32_t>(t));
+    int cell = 0;
+    for (int k = 2; k >= 0; --k) {
+      const int i = std::clamp(static_cast<int>((centroid[k] - box.min()[k]) / extent[k] * n[k]), 0, n[k] - 1);
+      cell = cell * n[k] + i;
+    }
+    members[cell].push_back(static_cast<std::uint32_t>(t));
   }
   for (const auto& tris : members) {
     if (tris.empty()) continue;
-    Eigen::AlignedBox3f slice_box;
+    Eigen::AlignedBox3f cell_box;
     for (std::uint32_t t : tris)
-      for (int k = 0; k < 3; ++k) slice_box.extend(mesh.positions[mesh.indices[3 * t + k]]);
-    const Eigen::Vector3f center = slice_box.center();
+      for (int k = 0; k < 3; ++k) cell_box.extend(mesh.positions[mesh.indices[3 * t + k]]);
+    const Eigen::Vector3f center = cell_box.center();
     float r2 = 0.0f;
     for (std::uint32_t t : tris)
       for (int k = 0; k < 3; ++k)
@@ -52,7 +65,7 @@ MachineScenes::MachineScenes(std::shared_ptr<EmbreeDevice> device, const Machine
     }
     if (link.occluder.num_triangles() > 0) {
       scenes.occluder = device_->MakeTriangleScene(link.occluder.positions, link.occluder.indices);
-      scenes.occluder_spheres = SliceSpheres(link.occluder, spheres_per_link);
+      scenes.occluder_spheres = CellSpheres(link.occluder, spheres_per_link);
     }
     links_.push_back(std::move(scenes));
   }

@@ -13,7 +13,7 @@
 namespace excaview::scene {
 
 // A sphere bounding part of a link's occluder hull, in the link frame. A link gets several,
-// one per slice along its longest axis, so that its silhouette's angular bounds are tight
+// one per cell of a grid over its bounds, so that its silhouette's angular bounds are tight
 // enough to cull most occlusion rays (a single sphere around a 6 m boom would keep them all).
 struct BoundingSphere {
   Eigen::Vector3f center;
@@ -30,7 +30,7 @@ struct LinkScenes {
 class MachineScenes {
  public:
   MachineScenes(std::shared_ptr<EmbreeDevice> device, const MachineModel& model,
-                int spheres_per_link = 8);
+                int spheres_per_link = 12);
 
   const std::vector<LinkScenes>& links() const { return links_; }
   const MachineModel& model() const { return *model_; }

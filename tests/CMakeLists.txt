@@ -23,3 +23,8 @@ excaview_test_suite(calib LIBS excaview_calib ${OpenCV_LIBS})
 excaview_test_suite(machine LIBS excaview_scene)
 excaview_test_suite(scene LIBS excaview_scene)
 excaview_test_suite(sim LIBS excaview_sim)
+
+add_test(NAME RenderCli.BadInputIsAClearError
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/render_cli_test.sh
+                 $<TARGET_FILE:excaview-render> $<TARGET_FILE:excaview-sim> ${EXCAVIEW_ASSETS_DIR})
+set_tests_properties(RenderCli.BadInputIsAClearError PROPERTIES LABELS cli TIMEOUT 300)

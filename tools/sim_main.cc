@@ -136,7 +136,12 @@ int main(int argc, char** argv) {
   const absl::Status status = excaview::tools::Run(argc, argv);
   if (!status.ok()) {
     std::fprintf(stderr, "excaview-sim: %s\n", std::string(status.message()).c_str());
-    return status.code() == absl::StatusCode::kInvalidArgument ? 2 : 1;
+    // 2: the input was wrong (options, files, angles); 1: something failed while working.
+    const absl::StatusCode code = status.code();
+    return code == absl::StatusCode::kInvalidArgument || code == absl::StatusCode::kOutOfRange ||
+                   code == absl::StatusCode::kNotFound
+               ? 2
+               : 1;
   }
   return 0;
 }
