@@ -1,5 +1,7 @@
 #include "tools/cli_args.h"
 
+#include <cstdio>
+
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
@@ -76,6 +78,16 @@ absl::StatusOr<std::pair<int, int>> CliArgs::GetSize(const std::string& name, in
     return absl::InvalidArgumentError(absl::StrCat("--", name, ": expected WxH such as 1280x720, got '", Get(name), "'"));
   }
   return std::make_pair(width, height);
+}
+
+int ReportAndExit(const char* program, const absl::Status& status) {
+  if (status.ok()) return 0;
+  std::fprintf(stderr, "%s: %s\n", program, std::string(status.message()).c_str());
+  const absl::StatusCode code = status.code();
+  return code == absl::StatusCode::kInvalidArgument || code == absl::StatusCode::kOutOfRange ||
+                 code == absl::StatusCode::kNotFound
+             ? 2
+             : 1;
 }
 
 }  // namespace excaview::tools

@@ -32,4 +32,8 @@ class CliArgs {
   std::vector<std::string> positional_;
 };
 
+// Prints a failed status as "PROGRAM: message" and returns the exit code: 0 on success, 2 when
+// the input was wrong (options, files, angles), 1 when something failed while working.
+int ReportAndExit(const char* program, const absl::Status& status);
+
 }  // namespace excaview::tools

@@ -223,15 +223,5 @@ absl::Status Run(int argc, char** argv) {
 }  // namespace excaview::tools
 
 int main(int argc, char** argv) {
-  const absl::Status status = excaview::tools::Run(argc, argv);
-  if (!status.ok()) {
-    std::fprintf(stderr, "excaview-render: %s\n", std::string(status.message()).c_str());
-    // 2: the input was wrong (options, files, angles); 1: something failed while working.
-    const absl::StatusCode code = status.code();
-    return code == absl::StatusCode::kInvalidArgument || code == absl::StatusCode::kOutOfRange ||
-                   code == absl::StatusCode::kNotFound
-               ? 2
-               : 1;
-  }
-  return 0;
+  return excaview::tools::ReportAndExit("excaview-render", excaview::tools::Run(argc, argv));
 }

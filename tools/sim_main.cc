@@ -31,6 +31,26 @@ constexpr char kUsage[] = R"(excaview-sim: the ground-truth simulator.
       prints the site (cloth, pit, obstacles) as JSON
 )";
 
+struct LoadedSimulator {
+  scene::Rig rig;
+  std::shared_ptr<scene::EmbreeDevice> device;
+  std::unique_ptr<sim::Simulator> simulator;
+};
+
+absl::StatusOr<LoadedSimulator> LoadSimulator(const std::string& rig_path) {
+  LoadedSimulator out;
+  auto rig = scene::ReadRig(rig_path);
+  if (!rig.ok()) return rig.status();
+  out.rig = std::move(*rig);
+  auto device = scene::EmbreeDevice::Create();
+  if (!device.ok()) return device.status();
+  out.device = std::move(*device);
+  auto simulator = sim::Simulator::Create(out.rig, out.device);
+  if (!simulator.ok()) return simulator.status();
+  out.simulator = std::move(*simulator);
+  return out;
+}
+
 absl::Status Run(int argc, char** argv) {
   if (argc < 2 || std::string(argv[1]) == "--help" || std::string(argv[1]) == "-h") {
     std::cout << kUsage;
@@ -56,14 +76,10 @@ absl::Status Run(int argc, char** argv) {
     return absl::OkStatus();
   }
   if (command == "fidelity") {
-    auto rig = scene::ReadRig(args.Get("rig", (assets / "sim_rig/rig.yaml").string()));
-    if (!rig.ok()) return rig.status();
-    auto device = scene::EmbreeDevice::Create();
-    if (!device.ok()) return device.status();
-    auto simulator = sim::Simulator::Create(*rig, *device);
-    if (!simulator.ok()) return simulator.status();
+    auto loaded = LoadSimulator(args.Get("rig", (assets / "sim_rig/rig.yaml").string()));
+    if (!loaded.ok()) return loaded.status();
     std::fprintf(stderr, "building the renderer ...\n");
-    auto renderer = scene::Renderer::Create(*rig, *device);
+    auto renderer = scene::Renderer::Create(loaded->rig, loaded->device);
     if (!renderer.ok()) return renderer.status();
     sim::FidelityOptions options;
     auto time = args.GetDouble("time", options.time_s);
@@ -76,7 +92,7 @@ absl::Status Run(int argc, char** argv) {
     options.size_px = static_cast<int>(*size);
     options.metres_per_pixel = *scale;
     std::fprintf(stderr, "simulating and rendering t=%.2f s ...\n", options.time_s);
-    auto r = sim::EvaluateFidelity(**simulator, **renderer, options);
+    auto r = sim::EvaluateFidelity(*loaded->simulator, **renderer, options);
     if (!r.ok()) return r.status();
     std::printf("{\"time_s\": %.3f, \"occluded_px\": %ld, \"recoverable_px\": %ld, \"restored_share_of_occluded\": %.4f, "
                 "\"restored_share_of_recoverable\": %.4f, \"remnant_share\": %.5f, \"ncc\": %.4f, \"ncc_px\": %ld}\n",
@@ -97,22 +113,18 @@ absl::Status Run(int argc, char** argv) {
     if (!args.Has("o")) return absl::InvalidArgumentError("cameras: -o DIR is required");
     auto time = args.GetDouble("time", 4.0);
     if (!time.ok()) return time.status();
-    auto rig = scene::ReadRig(args.Get("rig", (assets / "sim_rig/rig.yaml").string()));
-    if (!rig.ok()) return rig.status();
-    auto device = scene::EmbreeDevice::Create();
-    if (!device.ok()) return device.status();
-    auto simulator = sim::Simulator::Create(*rig, *device);
-    if (!simulator.ok()) return simulator.status();
+    auto loaded = LoadSimulator(args.Get("rig", (assets / "sim_rig/rig.yaml").string()));
+    if (!loaded.ok()) return loaded.status();
     const scene::JointAngles angles = sim::DiggingCycle::At(*time);
     const fs::path dir = args.Get("o");
     std::error_code ec;
     fs::create_directories(dir, ec);
-    for (size_t c = 0; c < rig->cameras.size(); ++c) {
-      std::fprintf(stderr, "[%zu/%zu] camera %s ...\n", c + 1, rig->cameras.size(), rig->cameras[c].id.c_str());
-      auto image = (*simulator)->RenderCamera(
+    for (size_t c = 0; c < loaded->rig.cameras.size(); ++c) {
+      std::fprintf(stderr, "[%zu/%zu] camera %s ...\n", c + 1, loaded->rig.cameras.size(), loaded->rig.cameras[c].id.c_str());
+      auto image = loaded->simulator->RenderCamera(
           static_cast<int>(c), angles, args.Has("no-machine") ? sim::MachineVisibility::kInvisible : sim::MachineVisibility::kVisible);
       if (!image.ok()) return image.status();
-      if (auto s = scene::WriteImage(dir / (rig->cameras[c].id + ".jpg"), *image, 92); !s.ok()) return s;
+      if (auto s = scene::WriteImage(dir / (loaded->rig.cameras[c].id + ".jpg"), *image, 92); !s.ok()) return s;
     }
     FILE* f = std::fopen((dir / "joints.txt").c_str(), "w");
     if (!f) return absl::PermissionDeniedError(absl::StrCat("cannot write ", (dir / "joints.txt").string()));
@@ -133,15 +145,5 @@ absl::Status Run(int argc, char** argv) {
 }  // namespace excaview::tools
 
 int main(int argc, char** argv) {
-  const absl::Status status = excaview::tools::Run(argc, argv);
-  if (!status.ok()) {
-    std::fprintf(stderr, "excaview-sim: %s\n", std::string(status.message()).c_str());
-    // 2: the input was wrong (options, files, angles); 1: something failed while working.
-    const absl::StatusCode code = status.code();
-    return code == absl::StatusCode::kInvalidArgument || code == absl::StatusCode::kOutOfRange ||
-                   code == absl::StatusCode::kNotFound
-               ? 2
-               : 1;
-  }
-  return 0;
+  return excaview::tools::ReportAndExit("excaview-sim", excaview::tools::Run(argc, argv));
 }
