@@ -146,7 +146,7 @@ void PrintRatios() {
   double brute = 0.0;
   if (std::getenv("EXCAVIEW_BENCH_QUICK") == nullptr) {
     tbb::global_control one_core(tbb::global_control::max_allowed_parallelism, 1);
-    brute = time_ms([&] { scene::RunBruteForceOcclusion(w.renderer->dome(), w.renderer->dome_camera_map(), w.hull_triangles, &mask); }, 1);
+    brute = time_ms([&] { scene::RunBruteForceOcclusion(w.renderer->dome_camera_map(), w.hull_triangles, &mask); }, 1);
   }
   auto view = scene::ViewPreset("rear", 1280, 720);
   cv::Mat rgb;
@@ -157,8 +157,12 @@ void PrintRatios() {
   std::vector<std::uint8_t> bytes;
   const double encode = time_ms([&] { (void)codec.Encode(rgb, 85, &bytes); }, 50);
   std::printf("\nside by side, one process:\n");
-  std::printf("  occlusion pass (1 core): %.2f ms, seed 000's brute force against all %zu hull triangles "
-              "(1 core): %.0f ms, speed-up %.0fx\n", culled, w.hull_triangles.size() / 3, brute, brute / culled);
+  if (brute > 0.0) {
+    std::printf("  occlusion pass (1 core): %.2f ms, seed 000's brute force against all %zu hull triangles "
+                "(1 core): %.0f ms, speed-up %.0fx\n", culled, w.hull_triangles.size() / 3, brute, brute / culled);
+  } else {
+    std::printf("  occlusion pass (1 core): %.2f ms (brute force skipped)\n", culled);
+  }
   std::printf("  proposed 1280x720 rear frame (2 cores): %.2f ms without view cache, %.2f ms with (still viewer); "
               "TurboJPEG encode q85 (1 core): %.2f ms; cached shading / encode = %.2f\n",
               render, cached, encode, cached / encode);

@@ -176,10 +176,8 @@ OcclusionStats RunOcclusionPass(const DomeCameraMap& map, RTCScene occluders,
   return stats;
 }
 
-void RunBruteForceOcclusion(const DomeMesh& dome, const DomeCameraMap& map,
-                            const std::vector<Eigen::Vector3f>& triangles,
+void RunBruteForceOcclusion(const DomeCameraMap& map, const std::vector<Eigen::Vector3f>& triangles,
                             std::vector<CameraMask>* mask) {
-  (void)dome;
   *mask = map.static_mask;
   for (size_t c = 0; c < map.camera_centers.size(); ++c) {
     const Bins& bins = map.bins[c];

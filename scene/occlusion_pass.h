@@ -38,9 +38,9 @@ OcclusionStats RunOcclusionPass(const DomeCameraMap& map, RTCScene occluders,
 
 // The seed's method as a baseline for benchmarks and tests: every vertex-camera pair tested
 // against every hull triangle with the ray-plane intersection and three edge tests (Eq. 7-10).
-// `triangles` are posed hull triangles in the upper frame, 3 vertices each.
-void RunBruteForceOcclusion(const DomeMesh& dome, const DomeCameraMap& map,
-                            const std::vector<Eigen::Vector3f>& triangles,
+// `triangles` are posed hull triangles in the upper frame, 3 vertices each. The rays are the
+// fast pass's (the same ends, below-ground extension included), so the two must agree.
+void RunBruteForceOcclusion(const DomeCameraMap& map, const std::vector<Eigen::Vector3f>& triangles,
                             std::vector<CameraMask>* mask);
 
 }  // namespace excaview::scene

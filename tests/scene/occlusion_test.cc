@@ -65,7 +65,7 @@ TEST_F(OcclusionPassTest, MatchesTheBruteForceTestAndCullsMostRays) {
 
   std::vector<CameraMask> fast, brute;
   const OcclusionStats stats = RunOcclusionPass(map_, scene.get(), spheres, &fast);
-  RunBruteForceOcclusion(dome_, map_, box.triangles, &brute);
+  RunBruteForceOcclusion(map_, box.triangles, &brute);
   ASSERT_EQ(fast.size(), dome_.num_vertices());
   ASSERT_EQ(brute.size(), dome_.num_vertices());
 
