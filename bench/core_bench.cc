@@ -104,12 +104,19 @@ void BM_RenderProposed1280x720Cached(benchmark::State& state) {
   scene::ViewCache cache;
   w.renderer->Render(*w.frame, *view, {}, &rgb, &cache);  // warm up
   for (auto _ : state) {
-    w.renderer->Render(*w.frame, *view, {scene::RenderMode::kProposed, scene::ArmStyle::kSolid}, &rgb, &cache);
+    w.renderer->Render(*w.frame, *view,
+                       {scene::RenderMode::kProposed, state.range(1) ? scene::ArmStyle::kHidden : scene::ArmStyle::kSolid},
+                       &rgb, &cache);
     benchmark::DoNotOptimize(rgb.data);
   }
   state.counters["cache_MB"] = cache.Bytes() / 1e6;
 }
-BENCHMARK(BM_RenderProposed1280x720Cached)->Arg(0)->Arg(1)->ArgName("birdseye")->Unit(benchmark::kMillisecond)->MinTime(2.0);
+// arm_hidden:1 leaves out the machine's tiles: what the cached dome shading alone costs.
+BENCHMARK(BM_RenderProposed1280x720Cached)
+    ->ArgsProduct({{0, 1}, {0, 1}})
+    ->ArgNames({"birdseye", "arm_hidden"})
+    ->Unit(benchmark::kMillisecond)
+    ->MinTime(2.0);
 
 void BM_JpegEncode1280x720(benchmark::State& state) {
   World& w = GetWorld();
