@@ -55,6 +55,11 @@ inline Eigen::Vector3f SampleBilinear(const cv::Mat& rgb, float u, float v) {
           w00 * a[2] + w10 * b[2] + w01 * c[2] + w11 * d[2]};
 }
 
+// Writes a 0..255 float colour as one RGB8 pixel, rounded and clamped.
+inline void StoreRgb(const Eigen::Vector3f& color, std::uint8_t* out) {
+  for (int ch = 0; ch < 3; ++ch) out[ch] = static_cast<std::uint8_t>(std::clamp(color[ch] + 0.5f, 0.0f, 255.0f));
+}
+
 // Writes RGB8 as .png or .jpg/.jpeg by the path's extension (quality for JPEG).
 absl::Status WriteImage(const std::filesystem::path& path, const cv::Mat& rgb, int jpeg_quality = 90);
 // Reads any image OpenCV reads (JPEG through TurboJPEG) into RGB8.

@@ -117,12 +117,9 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     Eigen::Vector2d best_px[2];
     for (int c = 0; c < num_cameras; ++c) {
       if (!(allowed & (1u << c))) continue;
-      const Eigen::Vector3f q = cam_from_upper_[c].leftCols<3>() * p + cam_from_upper_[c].col(3);
-      const float theta = std::atan2(std::sqrt(q.x() * q.x() + q.y() * q.y()), q.z());  // Eq. 4
-      if (theta >= best_theta[1]) continue;
       Eigen::Vector2d px;
-      const calib::CameraModel& model = rig_.cameras[c].model;
-      if (!model.ImgFromCam(q.cast<double>(), &px) || !model.InImage(px)) continue;
+      float theta;
+      if (!ProjectDomePoint(c, p, &px, &theta) || theta >= best_theta[1]) continue;
       if (theta < best_theta[0]) {
         best[1] = best[0]; best_theta[1] = best_theta[0]; best_px[1] = best_px[0];
         best[0] = c; best_theta[0] = theta; best_px[0] = px;
@@ -232,8 +229,7 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
           for (int y = y0; y < std::min(y0 + kTile, view.height); ++y) {
             std::uint8_t* out = rgb->ptr<std::uint8_t>(y);
             for (int x = x0; x < std::min(x0 + kTile, view.width); ++x) {
-              const Eigen::Vector3f color = shade_cached(static_cast<size_t>(y) * view.width + x);
-              for (int ch = 0; ch < 3; ++ch) out[3 * x + ch] = static_cast<std::uint8_t>(std::clamp(color[ch] + 0.5f, 0.0f, 255.0f));
+              StoreRgb(shade_cached(static_cast<size_t>(y) * view.width + x), out + 3 * x);
             }
           }
           continue;
@@ -288,14 +284,19 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
               }
             }
           }
-          std::uint8_t* out = rgb->ptr<std::uint8_t>(y) + 3 * x;
-          out[0] = static_cast<std::uint8_t>(std::clamp(color.x() + 0.5f, 0.0f, 255.0f));
-          out[1] = static_cast<std::uint8_t>(std::clamp(color.y() + 0.5f, 0.0f, 255.0f));
-          out[2] = static_cast<std::uint8_t>(std::clamp(color.z() + 0.5f, 0.0f, 255.0f));
+          StoreRgb(color, rgb->ptr<std::uint8_t>(y) + 3 * x);
         }
       }
     }
   });
+}
+
+bool Renderer::ProjectDomePoint(int c, const Eigen::Vector3f& p, Eigen::Vector2d* pixel, float* incidence) const {
+  const Eigen::Vector3f q = cam_from_upper_[c].leftCols<3>() * p + cam_from_upper_[c].col(3);
+  const calib::CameraModel& model = rig_.cameras[c].model;
+  if (!model.ImgFromCam(q.cast<double>(), pixel) || !model.InImage(*pixel)) return false;
+  *incidence = std::atan2(std::sqrt(q.x() * q.x() + q.y() * q.y()), q.z());
+  return true;
 }
 
 bool ViewCache::Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_from_v) const {
@@ -337,13 +338,12 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
         const CameraMask in_view = map_.fov_mask[tri[0]] & map_.fov_mask[tri[1]] & map_.fov_mask[tri[2]];
         std::pair<float, ViewCache::Candidate> found[kMaxCameras];
         int num_found = 0;
-        for (int c = 0; c < num_cameras; ++c) {
+        // ReadRig allows at most kMaxCameras; the bound keeps `found` safe for any rig.
+        for (int c = 0; c < std::min(num_cameras, kMaxCameras); ++c) {
           if (!(in_view & (1u << c))) continue;
-          const Eigen::Vector3f q = cam_from_upper_[c].leftCols<3>() * p + cam_from_upper_[c].col(3);
           Eigen::Vector2d px;
-          const calib::CameraModel& model = rig_.cameras[c].model;
-          if (!model.ImgFromCam(q.cast<double>(), &px) || !model.InImage(px)) continue;
-          const float theta = std::atan2(std::sqrt(q.x() * q.x() + q.y() * q.y()), q.z());  // Eq. 4
+          float theta;
+          if (!ProjectDomePoint(c, p, &px, &theta)) continue;
           ViewCache::Candidate cand;
           cand.camera = static_cast<std::uint8_t>(c);
           cand.u = static_cast<std::uint16_t>(std::lround(px.x() * ViewCache::kPixelScale));
@@ -351,7 +351,9 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
           cand.incidence = static_cast<std::uint16_t>(std::lround(std::clamp(theta, 0.0f, 3.2f) * ViewCache::kIncidenceScale));
           found[num_found++] = {theta, cand};
         }
-        std::sort(found, found + num_found, [](const auto& a, const auto& b) { return a.first < b.first; });
+        // Insertion sort by incidence: at most kMaxCameras entries.
+        for (int i = 1; i < num_found; ++i)
+          for (int j = i; j > 0 && found[j].first < found[j - 1].first; --j) std::swap(found[j], found[j - 1]);
         const int keep = std::min(num_found, ViewCache::kMaxCandidates);
         for (int k = 0; k < keep; ++k) cache->candidates[pixel * ViewCache::kMaxCandidates + k] = found[k].second;
         cache->count[pixel] = static_cast<std::uint8_t>(keep);

@@ -106,6 +106,9 @@ class Renderer {
  private:
   Renderer() = default;
   void BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const;
+  // Projects dome point `p` (upper frame) into camera `c`: its pixel and incidence angle
+  // (seed 000 Eq. 4). False when the camera does not image it inside its picture.
+  bool ProjectDomePoint(int c, const Eigen::Vector3f& p, Eigen::Vector2d* pixel, float* incidence) const;
 
   Rig rig_;
   std::shared_ptr<EmbreeDevice> device_;

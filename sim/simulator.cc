@@ -157,7 +157,7 @@ absl::StatusOr<cv::Mat> Simulator::RenderCamera(int camera, const scene::JointAn
             TruthLabel label;
             color = Trace(*posed, origin, rot * ray.cast<float>(), std::max(spread, 1e-5f), 0.0f, &label);
           }
-          for (int ch = 0; ch < 3; ++ch) out[3 * x + ch] = static_cast<std::uint8_t>(std::clamp(color[ch] + 0.5f, 0.0f, 255.0f));
+          scene::StoreRgb(color, out + 3 * x);
         }
       }
     });
@@ -199,7 +199,7 @@ absl::StatusOr<cv::Mat> Simulator::RenderTruth(const scene::VirtualCamera& view,
         TruthLabel label;
         const Eigen::Vector3f color = Trace(*posed, rot * o.cast<float>() + trans, rot * d.cast<float>(), spread,
                                             static_cast<float>(view.metres_per_pixel), &label);
-        for (int ch = 0; ch < 3; ++ch) out[3 * x + ch] = static_cast<std::uint8_t>(std::clamp(color[ch] + 0.5f, 0.0f, 255.0f));
+        scene::StoreRgb(color, out + 3 * x);
         if (labels) labels->at<std::uint8_t>(y, x) = static_cast<std::uint8_t>(label);
       }
     }
