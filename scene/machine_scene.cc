@@ -63,6 +63,7 @@ MachineScenes::MachineScenes(std::shared_ptr<EmbreeDevice> device, const Machine
     if (link.visual.num_triangles() > 0) {
       scenes.visual = device_->MakeTriangleScene(link.visual.positions, link.visual.indices);
     }
+    if (link.visual.num_triangles() > 0) scenes.visual_spheres = CellSpheres(link.visual, spheres_per_link);
     if (link.occluder.num_triangles() > 0) {
       scenes.occluder = device_->MakeTriangleScene(link.occluder.positions, link.occluder.indices);
       scenes.occluder_spheres = CellSpheres(link.occluder, spheres_per_link);
@@ -91,6 +92,18 @@ std::vector<int> MachineScenes::InstanceLinks(Representation representation,
     if (!child) continue;
     if (moving_only && model_->links()[l.link_index].fixed_in_upper) continue;
     out.push_back(l.link_index);
+  }
+  return out;
+}
+
+std::vector<BoundingSphere> MachineScenes::PosedSpheres(const std::vector<Eigen::Isometry3d>& upper_from_links,
+                                                       Representation representation, bool moving_only) const {
+  std::vector<BoundingSphere> out;
+  for (int link : InstanceLinks(representation, moving_only)) {
+    const Eigen::Isometry3f upper_from_link = upper_from_links[link].cast<float>();
+    const auto& spheres = representation == Representation::kVisual ? links_[link].visual_spheres
+                                                                     : links_[link].occluder_spheres;
+    for (const BoundingSphere& s : spheres) out.push_back({upper_from_link * s.center, s.radius});
   }
   return out;
 }

@@ -25,6 +25,7 @@ struct LinkScenes {
   ScenePtr visual;       // null when the link has no mesh
   ScenePtr occluder;     // null when the link has no mesh
   std::vector<BoundingSphere> occluder_spheres;
+  std::vector<BoundingSphere> visual_spheres;  // the same for the visual mesh
 };
 
 class MachineScenes {
@@ -44,6 +45,9 @@ class MachineScenes {
                                                 bool moving_only) const;
   // For each instance returned by Instances() with the same arguments: its link index.
   std::vector<int> InstanceLinks(Representation representation, bool moving_only) const;
+  // The bounding spheres of the same links, posed in the upper frame.
+  std::vector<BoundingSphere> PosedSpheres(const std::vector<Eigen::Isometry3d>& upper_from_links,
+                                           Representation representation, bool moving_only) const;
 
  private:
   std::shared_ptr<EmbreeDevice> device_;

@@ -97,14 +97,7 @@ struct PacketCaster {
 
 std::vector<BoundingSphere> PosedOccluderSpheres(const MachineScenes& scenes,
                                                  const std::vector<Eigen::Isometry3d>& upper_from_links) {
-  std::vector<BoundingSphere> out;
-  for (int link : scenes.InstanceLinks(MachineScenes::Representation::kOccluder, /*moving_only=*/true)) {
-    const Eigen::Isometry3f upper_from_link = upper_from_links[link].cast<float>();
-    for (const BoundingSphere& s : scenes.links()[link].occluder_spheres) {
-      out.push_back({upper_from_link * s.center, s.radius});
-    }
-  }
-  return out;
+  return scenes.PosedSpheres(upper_from_links, MachineScenes::Representation::kOccluder, /*moving_only=*/true);
 }
 
 OcclusionStats RunOcclusionPass(const DomeCameraMap& map, RTCScene occluders,

@@ -1,15 +1,197 @@
 #include "scene/renderer.h"
 
 #include <algorithm>
+#include <cstring>
+#include <tuple>
+
+#if defined(__SSSE3__) && defined(__SSE4_1__)
+#include <immintrin.h>
+#endif
 #include <cmath>
 #include <limits>
 
+#include <opencv2/imgproc.hpp>
 #include <tbb/parallel_for.h>
 
 #include "absl/strings/str_cat.h"
 
 namespace excaview::scene {
 namespace {
+
+constexpr int kTile = 4;  // 4 x 4 pixel tiles: one packet of 16 coherent rays
+
+// Bilinear weights of an RGB8 image at (U, V) in 1/16 px (pixel centres at +8), clamped at
+// the border: the top-left texel and the four weights, products of 4-bit fractions (sum 256),
+// which keeps the whole blend in integers. At the last row or column the pair steps back one
+// texel with the full weight on the far one, so a pair of texels always exists.
+struct Taps {
+  const std::uint8_t* p;
+  size_t step;
+  int w00, w10, w01, w11;
+};
+inline Taps BilinearTaps(const cv::Mat& img, int U, int V) {
+  const int x = std::max(U - 8, 0), y = std::max(V - 8, 0);
+  int x0 = x >> 4, y0 = y >> 4, fx = x & 15, fy = y & 15;
+  if (x0 >= img.cols - 1) { x0 = img.cols - 2; fx = 16; }
+  if (y0 >= img.rows - 1) { y0 = img.rows - 2; fy = 16; }
+  return {img.data + static_cast<size_t>(y0) * img.step + 3 * static_cast<size_t>(x0), img.step,
+          (16 - fx) * (16 - fy), fx * (16 - fy), (16 - fx) * fy, fx * fy};
+}
+
+#if defined(__SSSE3__) && defined(__SSE4_1__)
+// Two horizontally adjacent texels as 16-bit lanes r0 r1 g0 g1 b0 b1 0 0, for pmaddwd. Loaded
+// as 4 + 2 bytes straight into the register: a wider load could pass the image's end, and
+// assembling the bytes on the stack stalls store forwarding.
+inline __m128i TexelPair(const std::uint8_t* p) {
+  std::uint32_t lo;
+  std::uint16_t hi;
+  std::memcpy(&lo, p, 4);
+  std::memcpy(&hi, p + 4, 2);
+  const __m128i v = _mm_insert_epi16(_mm_cvtsi32_si128(static_cast<int>(lo)), hi, 2);
+  return _mm_shuffle_epi8(v, _mm_setr_epi8(0, -1, 3, -1, 1, -1, 4, -1, 2, -1, 5, -1, -1, -1, -1, -1));
+}
+// Sum of the four taps times their weights scaled by `scale` / 256: int32 lanes R G B 0.
+inline __m128i WeightedSample(const Taps& t, int scale) {
+  auto pair = [scale](int left, int right) {
+    return _mm_set1_epi32(((left * scale + 128) >> 8) | (((right * scale + 128) >> 8) << 16));
+  };
+  return _mm_add_epi32(_mm_madd_epi16(TexelPair(t.p), pair(t.w00, t.w10)),
+                       _mm_madd_epi16(TexelPair(t.p + t.step), pair(t.w01, t.w11)));
+}
+inline void StoreSum(__m128i sum, std::uint8_t* out) {
+  const __m128i v = _mm_srli_epi32(_mm_add_epi32(sum, _mm_set1_epi32(128)), 8);
+  const std::uint32_t packed = static_cast<std::uint32_t>(_mm_cvtsi128_si32(_mm_packus_epi16(_mm_packs_epi32(v, v), v)));
+  out[0] = packed & 0xFF; out[1] = (packed >> 8) & 0xFF; out[2] = (packed >> 16) & 0xFF;
+}
+#endif
+
+// A camera chosen for a dome point: its pixel in 1/16 px and its incidence in ViewCache units.
+struct Pick {
+  int camera = -1;
+  int u = 0, v = 0;  // at level 0
+  int incidence = 0;
+  int level = 0;
+};
+
+using Mips = std::vector<std::array<cv::Mat, FrameState::kMipLevels>>;
+
+// Mip level for a footprint of `f` level-0 pixels per output pixel: the coarsest whose
+// pixels are not larger than the footprint, so nothing gets blurrier than the view itself.
+inline int MipLevel(float f) { return f < 2.0f ? 0 : (f < 4.0f || FrameState::kMipLevels < 3) ? 1 : 2; }
+
+// Seed 000 Eq. 5: `weight_a` (0..256) of the better camera `a`; black when no camera is left.
+inline void BlendPicks(const Mips& mips, const Pick& a, const Pick& b, int weight_a, std::uint8_t* out) {
+  if (a.camera < 0) {
+    out[0] = out[1] = out[2] = 0;
+    return;
+  }
+  const bool both = b.camera >= 0 && weight_a < 256;
+  const Taps ta = BilinearTaps(mips[a.camera][a.level], a.u >> a.level, a.v >> a.level);
+#if defined(__SSSE3__) && defined(__SSE4_1__)
+  __m128i sum = WeightedSample(ta, both ? weight_a : 256);
+  if (both) {
+    sum = _mm_add_epi32(sum, WeightedSample(BilinearTaps(mips[b.camera][b.level], b.u >> b.level, b.v >> b.level),
+                                            256 - weight_a));
+  }
+  StoreSum(sum, out);
+#else
+  auto sample = [](const Taps& t, int ch) {
+    return t.w00 * t.p[ch] + t.w10 * t.p[3 + ch] + t.w01 * t.p[t.step + ch] + t.w11 * t.p[t.step + 3 + ch];
+  };
+  if (!both) {
+    for (int ch = 0; ch < 3; ++ch) out[ch] = static_cast<std::uint8_t>((sample(ta, ch) + 128) >> 8);
+    return;
+  }
+  const Taps tb = BilinearTaps(mips[b.camera][b.level], b.u >> b.level, b.v >> b.level);
+  for (int ch = 0; ch < 3; ++ch) {
+    out[ch] = static_cast<std::uint8_t>((sample(ta, ch) * weight_a + sample(tb, ch) * (256 - weight_a) + 32768) >> 16);
+  }
+#endif
+}
+
+inline std::uint8_t Mix8(int a, int b, int weight_a) {
+  return static_cast<std::uint8_t>((a * weight_a + b * (256 - weight_a) + 128) >> 8);
+}
+
+std::vector<CameraMask> TriangleMasks(const std::vector<std::uint32_t>& indices, const std::vector<CameraMask>& vertex) {
+  std::vector<CameraMask> out(indices.size() / 3);
+  for (size_t t = 0; t < out.size(); ++t) {
+    out[t] = vertex[indices[3 * t]] & vertex[indices[3 * t + 1]] & vertex[indices[3 * t + 2]];
+  }
+  return out;
+}
+
+// Marks the tiles that the spheres' projections can touch. Each sphere's bounding box is
+// projected (conservative for a pinhole as long as the box is in front of the eye).
+void MarkSphereTiles(const std::vector<BoundingSphere>& spheres, const VirtualCamera& view,
+                     const Eigen::Isometry3f& view_from_upper, int tiles_x, int tiles_y, std::vector<std::uint8_t>* tiles) {
+  const float focal = static_cast<float>(view.FocalPx());
+  const float mpp = static_cast<float>(view.metres_per_pixel);
+  const float cx = 0.5f * view.width, cy = 0.5f * view.height;
+  for (const BoundingSphere& s : spheres) {
+    const Eigen::Vector3f c = view_from_upper * s.center;
+    float u0, v0, u1, v1;
+    if (view.projection == Projection::kPinhole) {
+      if (c.z() - s.radius < 1e-3f) {  // reaches behind the eye: anywhere
+        std::fill(tiles->begin(), tiles->end(), 1);
+        return;
+      }
+      u0 = v0 = std::numeric_limits<float>::infinity();
+      u1 = v1 = -u0;
+      for (float dz : {-s.radius, s.radius}) {
+        const float z = c.z() + dz;
+        for (float dx : {-s.radius, s.radius}) {
+          const float u = focal * (c.x() + dx) / z + cx;
+          u0 = std::min(u0, u); u1 = std::max(u1, u);
+        }
+        for (float dy : {-s.radius, s.radius}) {
+          const float v = focal * (c.y() + dy) / z + cy;
+          v0 = std::min(v0, v); v1 = std::max(v1, v);
+        }
+      }
+    } else {
+      u0 = (c.x() - s.radius) / mpp + cx; u1 = (c.x() + s.radius) / mpp + cx;
+      v0 = (c.y() - s.radius) / mpp + cy; v1 = (c.y() + s.radius) / mpp + cy;
+    }
+    const int tx0 = std::max(0, static_cast<int>(std::floor(u0)) / kTile - 1);
+    const int ty0 = std::max(0, static_cast<int>(std::floor(v0)) / kTile - 1);
+    const int tx1 = std::min(tiles_x - 1, static_cast<int>(std::min(u1, 1e6f)) / kTile + 1);
+    const int ty1 = std::min(tiles_y - 1, static_cast<int>(std::min(v1, 1e6f)) / kTile + 1);
+    for (int ty = ty0; ty <= ty1; ++ty) {
+      std::fill(tiles->begin() + static_cast<size_t>(ty) * tiles_x + tx0,
+                tiles->begin() + static_cast<size_t>(ty) * tiles_x + std::max(tx0, tx1 + 1), 1);
+    }
+  }
+}
+
+// A packet of the 16 rays of one tile, in the upper frame; rays outside the view are invalid.
+struct TilePacket {
+  RTCRayHit16 rh;
+  alignas(64) int valid[16];  // Embree requires the valid mask aligned like the packet
+  Eigen::Vector3f origins[16], dirs[16];
+
+  void Fill(const VirtualCamera& view, const Eigen::Matrix3f& rot, const Eigen::Vector3f& trans, int x0, int y0,
+            const float* tfar = nullptr) {  // per tile pixel, or infinity
+    for (int i = 0; i < 16; ++i) {
+      const int x = x0 + i % kTile, y = y0 + i / kTile;
+      valid[i] = (x < view.width && y < view.height) ? -1 : 0;
+      Eigen::Vector3d o_view, d_view;
+      view.RayInView(std::min(x, view.width - 1) + 0.5, std::min(y, view.height - 1) + 0.5, &o_view, &d_view);
+      origins[i] = rot * o_view.cast<float>() + trans;
+      dirs[i] = rot * d_view.cast<float>();
+      rh.ray.org_x[i] = origins[i].x(); rh.ray.org_y[i] = origins[i].y(); rh.ray.org_z[i] = origins[i].z();
+      rh.ray.dir_x[i] = dirs[i].x(); rh.ray.dir_y[i] = dirs[i].y(); rh.ray.dir_z[i] = dirs[i].z();
+      rh.ray.tnear[i] = 0.0f;
+      rh.ray.tfar[i] = tfar ? tfar[i] : std::numeric_limits<float>::infinity();
+      rh.ray.time[i] = 0.0f;
+      rh.ray.mask[i] = 0xFFFFFFFF;
+      rh.ray.id[i] = 0;
+      rh.ray.flags[i] = 0;
+      rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+      rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+    }
+  }
+};
 
 }  // namespace
 
@@ -38,6 +220,20 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
   ScenePtr fixed_scene = r->device_->MakeInstanceScene(fixed);
   r->map_ = DomeCameraMap::Build(r->dome_, rig.cameras, fixed.empty() ? nullptr : fixed_scene.get());
   for (const MachineLink& link : r->machine_->links()) r->link_bounds_.push_back(link.visual.Bounds());
+  r->fov_triangle_mask_ = TriangleMasks(r->dome_.indices, r->map_.fov_mask);
+  r->neutral_upper_from_links_ = upper_from_links;
+  r->body_scene_ = std::move(fixed_scene);
+  for (const LinkScenes& l : r->machine_scenes_->links()) {
+    if (l.visual && r->machine_->links()[l.link_index].fixed_in_upper) r->body_instance_link_.push_back(l.link_index);
+  }
+  // Eq. 6 in steps of 2^kBlendShift incidence units (0.4 mrad), up to where it reaches 1.
+  const double th_units = rig.blend.theta_th_rad * ViewCache::kIncidenceScale;
+  for (int i = 0;; ++i) {
+    const double diff = (static_cast<double>(i) + 0.5) * (1 << kBlendShift);
+    if (diff >= th_units) break;
+    const float alpha = BlendAlpha(static_cast<float>(diff / ViewCache::kIncidenceScale), static_cast<float>(rig.blend.theta_th_rad));
+    r->blend_lut_.push_back(static_cast<std::uint16_t>(std::lround(alpha * 256.0f)));
+  }
   for (const RigCamera& cam : rig.cameras) {
     r->cam_from_upper_.push_back(cam.cam_from_upper().matrix().topRows<3>().cast<float>());
   }
@@ -66,18 +262,29 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const J
   frame->swing_rad = frame->joint_angles.count(machine_->swing_joint()) ? frame->joint_angles.at(machine_->swing_joint()) : 0.0;
   frame->upper_from_links = machine_->UpperFromLinks(frame->joint_angles);
 
-  std::vector<EmbreeDevice::Instance> render_instances = {{dome_scene_.get(), Eigen::Isometry3d::Identity()}};
-  frame->render_instance_link = {-1};
   const auto visual = MachineScenes::Representation::kVisual;
-  for (const auto& inst : machine_scenes_->Instances(frame->upper_from_links, visual, false)) render_instances.push_back(inst);
-  for (int link : machine_scenes_->InstanceLinks(visual, false)) frame->render_instance_link.push_back(link);
-  frame->render_scene = device_->MakeInstanceScene(render_instances);
+  frame->machine_scene = device_->MakeInstanceScene(machine_scenes_->Instances(frame->upper_from_links, visual, false));
+  frame->machine_instance_link = machine_scenes_->InstanceLinks(visual, false);
+  frame->moving_scene = device_->MakeInstanceScene(machine_scenes_->Instances(frame->upper_from_links, visual, true));
+  frame->moving_instance_link = machine_scenes_->InstanceLinks(visual, true);
+  frame->moving_spheres = machine_scenes_->PosedSpheres(frame->upper_from_links, visual, true);
 
   const auto occluder = MachineScenes::Representation::kOccluder;
   frame->occluder_scene = device_->MakeInstanceScene(machine_scenes_->Instances(frame->upper_from_links, occluder, true));
   frame->occlusion = RunOcclusionPass(map_, frame->occluder_scene.get(),
                                       PosedOccluderSpheres(*machine_scenes_, frame->upper_from_links), &frame->vertex_mask);
+  frame->triangle_mask = TriangleMasks(dome_.indices, frame->vertex_mask);
   frame->images = std::move(images);
+  frame->mips.resize(frame->images.size());
+  tbb::parallel_for(size_t{0}, frame->images.size(), [&](size_t c) {
+    frame->mips[c][0] = frame->images[c];
+    for (int l = 1; l < FrameState::kMipLevels; ++l) {
+      const cv::Mat& finer = frame->mips[c][l - 1];
+      // A 2 x 2 box: level l pixel (i, j) covers level 0 pixels [i 2^l, (i+1) 2^l) (exactly for
+      // even sizes; an odd size stretches the last pixel by at most half a pixel).
+      cv::resize(finer, frame->mips[c][l], cv::Size((finer.cols + 1) / 2, (finer.rows + 1) / 2), 0, 0, cv::INTER_AREA);
+    }
+  });
   if (auto s = device_->TakeError(); !s.ok()) return s;
   return std::shared_ptr<const FrameState>(std::move(frame));
 }
@@ -88,98 +295,98 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
   const Eigen::Isometry3d upper_from_view =
       view.frame == ViewFrame::kUpper ? view.parent_from_view
                                       : MachineModel::BaseFromUpper(frame.swing_rad).inverse() * view.parent_from_view;
-  const Eigen::Matrix3f rot = upper_from_view.linear().cast<float>();
-  const Eigen::Vector3f trans = upper_from_view.translation().cast<float>();
-  const std::vector<CameraMask>& mask = options.mode == RenderMode::kProposed ? frame.vertex_mask : map_.fov_mask;
-  RTCScene scene = options.arm == ArmStyle::kHidden ? dome_scene_.get() : frame.render_scene.get();
-  const float theta_th = static_cast<float>(rig_.blend.theta_th_rad);
-  const int num_cameras = static_cast<int>(rig_.cameras.size());
+  if (cache == nullptr) {
+    RenderDirect(frame, upper_from_view, view, options, rgb);
+    return;
+  }
+  if (!cache->Matches(view, upper_from_view)) BuildViewCache(view, upper_from_view, cache);
+  RenderCached(frame, options, cache, rgb);
+}
 
-  // Seed 000 Eq. 5-6 for the two cameras with the smallest incidence angles (-1: none).
-  auto blend = [&](int c0, const Eigen::Vector2f& px0, float theta0, int c1, const Eigen::Vector2f& px1,
-                   float theta1) -> Eigen::Vector3f {
-    if (c0 < 0) return Eigen::Vector3f::Zero();
-    const Eigen::Vector3f a = SampleBilinear(frame.images[c0], px0.x(), px0.y());
-    if (c1 < 0) return a;
-    const float alpha = BlendAlpha(theta1 - theta0, theta_th);
-    if (alpha >= 1.0f) return a;
-    return alpha * a + (1.0f - alpha) * SampleBilinear(frame.images[c1], px1.x(), px1.y());
+Eigen::Vector3f Renderer::ShadeMachine(int link, const Eigen::Isometry3d& upper_from_link, unsigned prim, float u,
+                                       float v, const Eigen::Vector3f& ng_link, const Eigen::Vector3f& d) const {
+  const Eigen::Vector3f albedo = machine_->links()[link].visual.AlbedoAt(prim, u, v);
+  const Eigen::Vector3f n = (upper_from_link.linear().cast<float>() * ng_link).normalized();
+  // Headlight plus a fixed sun: enough shape cues without pretending to be a lighting model.
+  const Eigen::Vector3f sun = Eigen::Vector3f(0.3f, 0.2f, 0.93f).normalized();
+  const float shade = 0.35f + 0.4f * std::abs(n.dot(d)) + 0.25f * std::abs(n.dot(sun));
+  return albedo * std::min(shade, 1.0f);
+}
+
+struct Renderer::TileProjections {
+  struct Projection {
+    int camera;
+    float u, v;     // level 0 pixel
+    int incidence;  // ViewCache units
+    int level;
   };
+  int count[16];
+  Projection p[16][kMaxCameras];  // sorted by incidence, then camera
+};
 
-  if (cache != nullptr && !cache->Matches(view, upper_from_view)) BuildViewCache(view, upper_from_view, cache);
-
-  // Colour of a dome point, or black where no allowed camera images it.
-  auto shade_dome = [&](const Eigen::Vector3f& p, unsigned prim) -> Eigen::Vector3f {
-    const std::uint32_t* tri = dome_.indices.data() + 3 * prim;
-    const CameraMask allowed = mask[tri[0]] & mask[tri[1]] & mask[tri[2]];
-    int best[2] = {-1, -1};
-    float best_theta[2] = {std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity()};
-    Eigen::Vector2d best_px[2];
+void Renderer::ProjectTile(const int has_point[16], const Eigen::Vector3f points[16], const unsigned prims[16],
+                           TileProjections* out) const {
+  const int num_cameras = std::min(static_cast<int>(rig_.cameras.size()), kMaxCameras);
+  // Where each pixel lands in each camera (NaN: nowhere), for the footprints below.
+  float u[16][kMaxCameras], v[16][kMaxCameras];
+  for (int i = 0; i < 16; ++i) {
+    out->count[i] = 0;
+    for (int c = 0; c < num_cameras; ++c) u[i][c] = std::numeric_limits<float>::quiet_NaN();
+    if (!has_point[i]) continue;
+    const CameraMask in_view = fov_triangle_mask_[prims[i]];
     for (int c = 0; c < num_cameras; ++c) {
-      if (!(allowed & (1u << c))) continue;
+      if (!(in_view & (1u << c))) continue;
       Eigen::Vector2d px;
       float theta;
-      if (!ProjectDomePoint(c, p, &px, &theta) || theta >= best_theta[1]) continue;
-      if (theta < best_theta[0]) {
-        best[1] = best[0]; best_theta[1] = best_theta[0]; best_px[1] = best_px[0];
-        best[0] = c; best_theta[0] = theta; best_px[0] = px;
-      } else {
-        best[1] = c; best_theta[1] = theta; best_px[1] = px;
+      if (!ProjectDomePoint(c, points[i], &px, &theta)) continue;
+      u[i][c] = static_cast<float>(px.x());
+      v[i][c] = static_cast<float>(px.y());
+      TileProjections::Projection& p = out->p[i][out->count[i]++];
+      p = {c, u[i][c], v[i][c], static_cast<int>(std::lround(std::clamp(theta, 0.0f, 3.2f) * ViewCache::kIncidenceScale)), 0};
+      // Insertion sort: at most kMaxCameras entries.
+      for (int j = out->count[i] - 1; j > 0; --j) {
+        auto& a = out->p[i][j - 1];
+        auto& b = out->p[i][j];
+        if (std::tie(b.incidence, b.camera) >= std::tie(a.incidence, a.camera)) break;
+        std::swap(a, b);
       }
     }
-    return blend(best[0], best_px[0].cast<float>(), best_theta[0], best[1], best_px[1].cast<float>(), best_theta[1]);
-  };
-
-  // The same from a view cache: the candidates are sorted by incidence, so the first two that
-  // the mask allows are the two with the smallest angles.
-  auto shade_cached = [&](size_t pixel) -> Eigen::Vector3f {
-    const std::uint32_t prim = cache->triangle[pixel];
-    if (prim == ViewCache::kNoHit) return Eigen::Vector3f::Zero();
-    const std::uint32_t* tri = dome_.indices.data() + 3 * prim;
-    const CameraMask allowed = mask[tri[0]] & mask[tri[1]] & mask[tri[2]];
-    const ViewCache::Candidate* c = &cache->candidates[pixel * ViewCache::kMaxCandidates];
-    const ViewCache::Candidate* found[2] = {nullptr, nullptr};
-    for (int k = 0, n = cache->count[pixel]; k < n && !found[1]; ++k) {
-      if (allowed & (1u << c[k].camera)) (found[0] ? found[1] : found[0]) = &c[k];
+  }
+  // Footprint: the step to the neighbour in x and in y inside the tile (the other side at the
+  // tile's edge), so the same pixel gets the same level on every path.
+  for (int i = 0; i < 16; ++i) {
+    const int ix = i % kTile, iy = i / kTile;
+    const int nx = ix + 1 < kTile ? i + 1 : i - 1;
+    const int ny = iy + 1 < kTile ? i + kTile : i - kTile;
+    for (int k = 0; k < out->count[i]; ++k) {
+      TileProjections::Projection& p = out->p[i][k];
+      float f = 0.0f;
+      for (int n : {nx, ny}) {
+        if (std::isnan(u[n][p.camera])) continue;
+        f = std::max(f, std::hypot(u[n][p.camera] - p.u, v[n][p.camera] - p.v));
+      }
+      p.level = MipLevel(f);
     }
-    auto px = [](const ViewCache::Candidate* f) {
-      return Eigen::Vector2f(f->u / ViewCache::kPixelScale, f->v / ViewCache::kPixelScale);
-    };
-    auto theta = [](const ViewCache::Candidate* f) { return f->incidence / ViewCache::kIncidenceScale; };
-    if (!found[0]) return Eigen::Vector3f::Zero();
-    if (!found[1]) return blend(found[0]->camera, px(found[0]), theta(found[0]), -1, {}, 0.0f);
-    return blend(found[0]->camera, px(found[0]), theta(found[0]), found[1]->camera, px(found[1]), theta(found[1]));
-  };
+  }
+}
 
-  auto trace_dome = [&](const Eigen::Vector3f& o, const Eigen::Vector3f& d) -> Eigen::Vector3f {
-    RTCIntersectContext context;
-    rtcInitIntersectContext(&context);
-    RTCRayHit rh = MakeRayHit(o, d);
-    rtcIntersect1(dome_scene_.get(), &context, &rh);
-    if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return Eigen::Vector3f::Zero();
-    return shade_dome(o + rh.ray.tfar * d, rh.hit.primID);
-  };
+void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view,
+                            const VirtualCamera& view, const RenderOptions& options, cv::Mat* rgb) const {
+  const Eigen::Matrix3f rot = upper_from_view.linear().cast<float>();
+  const Eigen::Vector3f trans = upper_from_view.translation().cast<float>();
+  const CameraMask* tri_mask =
+      (options.mode == RenderMode::kProposed ? frame.triangle_mask : fov_triangle_mask_).data();
+  const bool draw_machine = options.arm != ArmStyle::kHidden;
+  const int ghost = static_cast<int>(std::lround(options.ghost_opacity * 256.0f));
 
-  auto shade_machine = [&](int link, const RTCRayHit& rh, const Eigen::Vector3f& d) -> Eigen::Vector3f {
-    const Eigen::Vector3f albedo = machine_->links()[link].visual.AlbedoAt(rh.hit.primID, rh.hit.u, rh.hit.v);
-    // Geometric normal from the object space of the instance, rotated into the upper frame.
-    const Eigen::Vector3f n_obj(rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z);
-    const Eigen::Vector3f n = (frame.upper_from_links[link].linear().cast<float>() * n_obj).normalized();
-    // Headlight plus a fixed sun: enough shape cues without pretending to be a lighting model.
-    const Eigen::Vector3f sun = Eigen::Vector3f(0.3f, 0.2f, 0.93f).normalized();
-    const float shade = 0.35f + 0.4f * std::abs(n.dot(d)) + 0.25f * std::max(0.0f, std::abs(n.dot(sun)));
-    return albedo * std::min(shade, 1.0f);
-  };
-
-  // Pixels the machine can cover: each link's box projected into the view. Everywhere else
-  // the ray only needs the dome's own (single-level) BVH, or with a view cache no ray at all.
+  // Pixels the machine can cover: each link's box projected into the view. Elsewhere only
+  // the dome is traced.
   struct Rect { int x0, y0, x1, y1; };
   std::vector<Rect> machine_rects;
-  if (scene != dome_scene_.get()) {
+  if (draw_machine) {
     const Eigen::Isometry3d view_from_upper = upper_from_view.inverse();
     for (size_t l = 0; l < machine_->links().size(); ++l) {
-      const TriangleMesh& mesh = machine_->links()[l].visual;
-      if (mesh.num_triangles() == 0) continue;
+      if (machine_->links()[l].visual.num_triangles() == 0) continue;
       const Eigen::AlignedBox3f& box = link_bounds_[l];
       double u0 = 1e30, v0 = 1e30, u1 = -1e30, v1 = -1e30;
       bool everywhere = false;
@@ -211,80 +418,176 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     return false;
   };
 
-  // 4 x 4 pixel tiles traced as one packet of 16 coherent rays.
-  constexpr int kTile = 4;
   const int tiles_x = (view.width + kTile - 1) / kTile;
   const int tiles_y = (view.height + kTile - 1) / kTile;
   tbb::parallel_for(tbb::blocked_range<int>(0, tiles_y, 2), [&](const tbb::blocked_range<int>& tile_rows) {
     RTCIntersectContext context;
-    RTCRayHit16 packet;
-    alignas(64) int valid[16];  // Embree requires the valid mask aligned like the packet
-    Eigen::Vector3f origins[16], dirs[16];
+    TilePacket packet;
+    TileProjections proj;
+    int has_point[16];
+    Eigen::Vector3f points[16];
+    unsigned prims[16];
+    float dome_t[16];
     for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
-        const bool machine_tile = machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
-        if (cache != nullptr && !machine_tile) {
-          // Nothing but the dome can be here: no ray at all.
-          for (int y = y0; y < std::min(y0 + kTile, view.height); ++y) {
-            std::uint8_t* out = rgb->ptr<std::uint8_t>(y);
-            for (int x = x0; x < std::min(x0 + kTile, view.width); ++x) {
-              StoreRgb(shade_cached(static_cast<size_t>(y) * view.width + x), out + 3 * x);
+        packet.Fill(view, rot, trans, x0, y0);
+        rtcInitIntersectContext(&context);
+        rtcIntersect16(packet.valid, dome_scene_.get(), &context, &packet.rh);
+        for (int i = 0; i < 16; ++i) {
+          has_point[i] = packet.rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
+          dome_t[i] = packet.rh.ray.tfar[i];
+          prims[i] = packet.rh.hit.primID[i];
+          points[i] = packet.origins[i] + dome_t[i] * packet.dirs[i];
+        }
+        ProjectTile(has_point, points, prims, &proj);
+
+        // The two allowed cameras with the smallest incidence angles (Eq. 4-6).
+        auto shade_dome = [&](int i, std::uint8_t* out) {
+          Pick picks[2];
+          int n = 0;
+          if (has_point[i]) {
+            const CameraMask allowed = tri_mask[prims[i]];
+            for (int k = 0; k < proj.count[i] && n < 2; ++k) {
+              const TileProjections::Projection& p = proj.p[i][k];
+              if (!(allowed & (1u << p.camera))) continue;
+              picks[n++] = {p.camera, static_cast<int>(std::lround(p.u * 16.0f)), static_cast<int>(std::lround(p.v * 16.0f)),
+                            p.incidence, p.level};
             }
+          }
+          BlendPicks(frame.mips, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
+        };
+
+        const bool machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
+        if (machine_tile) {
+          // Only machine hits in front of the dome count.
+          packet.Fill(view, rot, trans, x0, y0, dome_t);
+          rtcInitIntersectContext(&context);
+          rtcIntersect16(packet.valid, frame.machine_scene.get(), &context, &packet.rh);
+        }
+        const RTCHit16& hit = packet.rh.hit;
+        for (int i = 0; i < 16; ++i) {
+          if (!packet.valid[i]) continue;
+          std::uint8_t* out = rgb->ptr<std::uint8_t>(y0 + i / kTile) + 3 * (x0 + i % kTile);
+          if (!machine_tile || hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) {
+            shade_dome(i, out);
+            continue;
+          }
+          const int link = frame.machine_instance_link[hit.instID[0][i]];
+          const Eigen::Vector3f machine = ShadeMachine(link, frame.upper_from_links[link], hit.primID[i], hit.u[i], hit.v[i],
+                                                       {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i]);
+          StoreRgb(machine, out);
+          if (options.arm == ArmStyle::kGhost) {
+            std::uint8_t behind[3];
+            shade_dome(i, behind);
+            for (int ch = 0; ch < 3; ++ch) out[ch] = Mix8(out[ch], behind[ch], ghost);
+          }
+        }
+      }
+    }
+  });
+}
+
+void Renderer::RenderCached(const FrameState& frame, const RenderOptions& options, ViewCache* cache,
+                            cv::Mat* rgb) const {
+  const VirtualCamera& view = cache->view;
+  const Eigen::Isometry3d upper_from_view(cache->upper_from_view);
+  const Eigen::Matrix3f rot = upper_from_view.linear().cast<float>();
+  const Eigen::Vector3f trans = upper_from_view.translation().cast<float>();
+  const CameraMask* tri_mask =
+      (options.mode == RenderMode::kProposed ? frame.triangle_mask : fov_triangle_mask_).data();
+  const bool draw_machine = options.arm != ArmStyle::kHidden;
+  const int ghost = static_cast<int>(std::lround(options.ghost_opacity * 256.0f));
+  const int to16 = 4 - cache->uv_shift;
+  const int tiles_x = (view.width + kTile - 1) / kTile;
+  const int tiles_y = (view.height + kTile - 1) / kTile;
+  cache->tile_moving.assign(static_cast<size_t>(tiles_x) * tiles_y, 0);
+  if (draw_machine) {
+    MarkSphereTiles(frame.moving_spheres, view, upper_from_view.inverse().cast<float>(), tiles_x, tiles_y,
+                    &cache->tile_moving);
+  }
+
+  // The candidates are sorted by incidence, so the first two the mask allows are the two with
+  // the smallest angles.
+  auto shade_dome = [&](size_t pixel, std::uint8_t* out) {
+    const ViewCache::DomePixel& px = cache->dome[pixel];
+    if (px.triangle == ViewCache::kNoHit) {
+      out[0] = out[1] = out[2] = 0;
+      return;
+    }
+    const CameraMask allowed = tri_mask[px.triangle];
+    Pick picks[2];
+    int n = 0;
+    for (int k = 0; k < ViewCache::kMaxCandidates; ++k) {
+      const int cam = (px.cameras >> (4 * k)) & 0xF;
+      if (cam == ViewCache::kNoCamera) break;
+      if (!(allowed & (1u << cam))) continue;
+      picks[n] = {cam, px.uv[2 * k] << to16, px.uv[2 * k + 1] << to16, px.incidence[k], (px.levels >> (2 * k)) & 3};
+      if (++n == 2) break;
+    }
+    BlendPicks(frame.mips, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
+  };
+  // What is there without the moving links: the fixed body (already shaded) or the dome.
+  auto shade_static = [&](size_t pixel, std::uint8_t* out) {
+    const std::uint32_t body = cache->body_rgb[pixel];
+    if (!draw_machine || (body >> 24) == 0) {
+      shade_dome(pixel, out);
+      return;
+    }
+    if (options.arm == ArmStyle::kSolid) {
+      out[0] = body & 0xFF; out[1] = (body >> 8) & 0xFF; out[2] = (body >> 16) & 0xFF;
+      return;
+    }
+    shade_dome(pixel, out);
+    for (int ch = 0; ch < 3; ++ch) out[ch] = Mix8((body >> (8 * ch)) & 0xFF, out[ch], ghost);
+  };
+
+  tbb::parallel_for(tbb::blocked_range<int>(0, tiles_y, 2), [&](const tbb::blocked_range<int>& tile_rows) {
+    RTCIntersectContext context;
+    TilePacket packet;
+    for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
+      const int y0 = ty * kTile, y_end = std::min(y0 + kTile, view.height);
+      for (int tx = 0; tx < tiles_x; ++tx) {
+        const int x0 = tx * kTile, x_end = std::min(x0 + kTile, view.width);
+        if (!cache->tile_moving[static_cast<size_t>(ty) * tiles_x + tx]) {
+          for (int y = y0; y < y_end; ++y) {
+            std::uint8_t* row = rgb->ptr<std::uint8_t>(y);
+            for (int x = x0; x < x_end; ++x) shade_static(static_cast<size_t>(y) * view.width + x, row + 3 * x);
           }
           continue;
         }
-        RTCScene tile_scene = machine_tile ? scene : dome_scene_.get();
+        // Only hits in front of the fixed body or the dome count: tfar is their distance.
+        float tfar[16];
         for (int i = 0; i < 16; ++i) {
-          const int x = x0 + i % kTile, y = y0 + i / kTile;
-          valid[i] = (x < view.width && y < view.height) ? -1 : 0;
-          Eigen::Vector3d o_view, d_view;
-          view.RayInView(std::min(x, view.width - 1) + 0.5, std::min(y, view.height - 1) + 0.5, &o_view, &d_view);
-          origins[i] = rot * o_view.cast<float>() + trans;
-          dirs[i] = rot * d_view.cast<float>();
-          packet.ray.org_x[i] = origins[i].x(); packet.ray.org_y[i] = origins[i].y(); packet.ray.org_z[i] = origins[i].z();
-          packet.ray.dir_x[i] = dirs[i].x(); packet.ray.dir_y[i] = dirs[i].y(); packet.ray.dir_z[i] = dirs[i].z();
-          packet.ray.tnear[i] = 0.0f;
-          packet.ray.tfar[i] = std::numeric_limits<float>::infinity();
-          packet.ray.time[i] = 0.0f;
-          packet.ray.mask[i] = 0xFFFFFFFF;
-          packet.ray.id[i] = 0;
-          packet.ray.flags[i] = 0;
-          packet.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
-          packet.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+          const int x = std::min(x0 + i % kTile, view.width - 1), y = std::min(y0 + i / kTile, view.height - 1);
+          tfar[i] = cache->body_depth[static_cast<size_t>(y) * view.width + x];
         }
+        packet.Fill(view, rot, trans, x0, y0, tfar);
         rtcInitIntersectContext(&context);
-        rtcIntersect16(valid, tile_scene, &context, &packet);
+        rtcIntersect16(packet.valid, frame.moving_scene.get(), &context, &packet.rh);
+        const RTCHit16& hit = packet.rh.hit;
         for (int i = 0; i < 16; ++i) {
-          if (!valid[i]) continue;
+          if (!packet.valid[i]) continue;
           const int x = x0 + i % kTile, y = y0 + i / kTile;
-          const Eigen::Vector3f& o = origins[i];
-          const Eigen::Vector3f& d = dirs[i];
-          Eigen::Vector3f color = Eigen::Vector3f::Zero();
-          if (packet.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID) {
-            const unsigned inst = packet.hit.instID[0][i];
-            const bool dome_hit = tile_scene == dome_scene_.get() || frame.render_instance_link[inst] < 0;
-            const size_t pixel = static_cast<size_t>(y) * view.width + x;
-            if (dome_hit) {
-              color = cache ? shade_cached(pixel) : shade_dome(o + packet.ray.tfar[i] * d, packet.hit.primID[i]);
-            } else {
-              RTCRayHit rh;
-              rh.hit.primID = packet.hit.primID[i];
-              rh.hit.u = packet.hit.u[i];
-              rh.hit.v = packet.hit.v[i];
-              rh.hit.Ng_x = packet.hit.Ng_x[i];
-              rh.hit.Ng_y = packet.hit.Ng_y[i];
-              rh.hit.Ng_z = packet.hit.Ng_z[i];
-              const Eigen::Vector3f machine = shade_machine(frame.render_instance_link[inst], rh, d);
-              if (options.arm == ArmStyle::kGhost) {
-                color = options.ghost_opacity * machine +
-                        (1.0f - options.ghost_opacity) * (cache ? shade_cached(pixel) : trace_dome(o, d));
-              } else {
-                color = machine;
-              }
-            }
+          const size_t pixel = static_cast<size_t>(y) * view.width + x;
+          std::uint8_t* out = rgb->ptr<std::uint8_t>(y) + 3 * x;
+          if (hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) {
+            shade_static(pixel, out);
+            continue;
           }
-          StoreRgb(color, rgb->ptr<std::uint8_t>(y) + 3 * x);
+          const int link = frame.moving_instance_link[hit.instID[0][i]];
+          const Eigen::Vector3f machine = ShadeMachine(link, frame.upper_from_links[link], hit.primID[i], hit.u[i],
+                                                       hit.v[i], {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i]);
+          if (options.arm == ArmStyle::kGhost) {
+            // Behind a ghosted arm is the dome, never the body: the arm hides the body only
+            // where it is in front of it, and ghosting shows the restored background there.
+            std::uint8_t behind[3], arm[3];
+            shade_dome(pixel, behind);
+            StoreRgb(machine, arm);
+            for (int ch = 0; ch < 3; ++ch) out[ch] = Mix8(arm[ch], behind[ch], ghost);
+          } else {
+            StoreRgb(machine, out);
+          }
         }
       }
     }
@@ -302,61 +605,82 @@ bool Renderer::ProjectDomePoint(int c, const Eigen::Vector3f& p, Eigen::Vector2d
 bool ViewCache::Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_from_v) const {
   return v.width == view.width && v.height == view.height && v.projection == view.projection &&
          v.horizontal_fov_deg == view.horizontal_fov_deg && v.metres_per_pixel == view.metres_per_pixel &&
-         upper_from_v.matrix() == upper_from_view && static_cast<size_t>(v.width) * v.height == triangle.size();
+         upper_from_v.matrix() == upper_from_view && static_cast<size_t>(v.width) * v.height == dome.size();
 }
 
 size_t ViewCache::Bytes() const {
-  return triangle.size() * sizeof(std::uint32_t) + count.size() + candidates.size() * sizeof(Candidate);
+  return dome.size() * sizeof(DomePixel) + body_rgb.size() * sizeof(std::uint32_t) +
+         body_depth.size() * sizeof(float) + tile_moving.size();
 }
 
 void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const {
   const size_t n = static_cast<size_t>(view.width) * view.height;
   cache->view = view;
   cache->upper_from_view = upper_from_view.matrix();
-  cache->triangle.assign(n, ViewCache::kNoHit);
-  cache->count.assign(n, 0);
-  cache->candidates.resize(n * ViewCache::kMaxCandidates);
+  int widest = 1;
+  for (const RigCamera& cam : rig_.cameras) widest = std::max({widest, cam.model.width(), cam.model.height()});
+  cache->uv_shift = 4;
+  while (cache->uv_shift > 0 && (widest << cache->uv_shift) > 0xFFFF) --cache->uv_shift;
+  const float uv_scale = static_cast<float>(1 << cache->uv_shift);
+  cache->dome.assign(n, ViewCache::DomePixel{});
+  cache->body_rgb.assign(n, 0);
+  cache->body_depth.assign(n, std::numeric_limits<float>::infinity());
   const Eigen::Matrix3f rot = upper_from_view.linear().cast<float>();
   const Eigen::Vector3f trans = upper_from_view.translation().cast<float>();
-  const int num_cameras = static_cast<int>(rig_.cameras.size());
-  tbb::parallel_for(tbb::blocked_range<int>(0, view.height, 4), [&](const tbb::blocked_range<int>& rows) {
+  const int tiles_x = (view.width + kTile - 1) / kTile;
+  const int tiles_y = (view.height + kTile - 1) / kTile;
+  tbb::parallel_for(tbb::blocked_range<int>(0, tiles_y, 1), [&](const tbb::blocked_range<int>& tile_rows) {
     RTCIntersectContext context;
-    for (int y = rows.begin(); y != rows.end(); ++y) {
-      for (int x = 0; x < view.width; ++x) {
-        const size_t pixel = static_cast<size_t>(y) * view.width + x;
-        Eigen::Vector3d o_view, d_view;
-        view.RayInView(x + 0.5, y + 0.5, &o_view, &d_view);
-        const Eigen::Vector3f o = rot * o_view.cast<float>() + trans;
-        const Eigen::Vector3f d = rot * d_view.cast<float>();
+    TilePacket packet;
+    TileProjections proj;
+    int has_point[16];
+    Eigen::Vector3f points[16];
+    unsigned prims[16];
+    float dome_t[16];
+    for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
+      for (int tx = 0; tx < tiles_x; ++tx) {
+        const int x0 = tx * kTile, y0 = ty * kTile;
+        packet.Fill(view, rot, trans, x0, y0);
         rtcInitIntersectContext(&context);
-        RTCRayHit rh = MakeRayHit(o, d);
-        rtcIntersect1(dome_scene_.get(), &context, &rh);
-        if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) continue;
-        cache->triangle[pixel] = rh.hit.primID;
-        const Eigen::Vector3f p = o + rh.ray.tfar * d;
-        const std::uint32_t* tri = dome_.indices.data() + 3 * rh.hit.primID;
-        const CameraMask in_view = map_.fov_mask[tri[0]] & map_.fov_mask[tri[1]] & map_.fov_mask[tri[2]];
-        std::pair<float, ViewCache::Candidate> found[kMaxCameras];
-        int num_found = 0;
-        // ReadRig allows at most kMaxCameras; the bound keeps `found` safe for any rig.
-        for (int c = 0; c < std::min(num_cameras, kMaxCameras); ++c) {
-          if (!(in_view & (1u << c))) continue;
-          Eigen::Vector2d px;
-          float theta;
-          if (!ProjectDomePoint(c, p, &px, &theta)) continue;
-          ViewCache::Candidate cand;
-          cand.camera = static_cast<std::uint8_t>(c);
-          cand.u = static_cast<std::uint16_t>(std::lround(px.x() * ViewCache::kPixelScale));
-          cand.v = static_cast<std::uint16_t>(std::lround(px.y() * ViewCache::kPixelScale));
-          cand.incidence = static_cast<std::uint16_t>(std::lround(std::clamp(theta, 0.0f, 3.2f) * ViewCache::kIncidenceScale));
-          found[num_found++] = {theta, cand};
+        rtcIntersect16(packet.valid, dome_scene_.get(), &context, &packet.rh);
+        for (int i = 0; i < 16; ++i) {
+          has_point[i] = packet.rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
+          dome_t[i] = packet.rh.ray.tfar[i];
+          prims[i] = packet.rh.hit.primID[i];
+          points[i] = packet.origins[i] + dome_t[i] * packet.dirs[i];
         }
-        // Insertion sort by incidence: at most kMaxCameras entries.
-        for (int i = 1; i < num_found; ++i)
-          for (int j = i; j > 0 && found[j].first < found[j - 1].first; --j) std::swap(found[j], found[j - 1]);
-        const int keep = std::min(num_found, ViewCache::kMaxCandidates);
-        for (int k = 0; k < keep; ++k) cache->candidates[pixel * ViewCache::kMaxCandidates + k] = found[k].second;
-        cache->count[pixel] = static_cast<std::uint8_t>(keep);
+        ProjectTile(has_point, points, prims, &proj);
+        for (int i = 0; i < 16; ++i) {
+          if (!packet.valid[i] || !has_point[i]) continue;
+          const size_t pixel = static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile;
+          ViewCache::DomePixel& out = cache->dome[pixel];
+          out.triangle = prims[i];
+          cache->body_depth[pixel] = dome_t[i];
+          for (int k = 0; k < std::min(proj.count[i], ViewCache::kMaxCandidates); ++k) {
+            const TileProjections::Projection& p = proj.p[i][k];
+            out.cameras = static_cast<std::uint16_t>((out.cameras & ~(0xF << (4 * k))) | (p.camera << (4 * k)));
+            out.levels = static_cast<std::uint8_t>(out.levels | (p.level << (2 * k)));
+            out.incidence[k] = static_cast<std::uint16_t>(p.incidence);
+            out.uv[2 * k] = static_cast<std::uint16_t>(std::lround(p.u * uv_scale));
+            out.uv[2 * k + 1] = static_cast<std::uint16_t>(std::lround(p.v * uv_scale));
+          }
+        }
+        // The body fixed in the upper frame does not move in this view: shade it once.
+        packet.Fill(view, rot, trans, x0, y0, dome_t);
+        rtcInitIntersectContext(&context);
+        rtcIntersect16(packet.valid, body_scene_.get(), &context, &packet.rh);
+        const RTCHit16& hit = packet.rh.hit;
+        for (int i = 0; i < 16; ++i) {
+          if (!packet.valid[i] || hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) continue;
+          const size_t pixel = static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile;
+          const int link = body_instance_link_[hit.instID[0][i]];
+          const Eigen::Vector3f c = ShadeMachine(link, neutral_upper_from_links_[link], hit.primID[i], hit.u[i], hit.v[i],
+                                                 {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i]);
+          std::uint8_t rgb8[3];
+          StoreRgb(c, rgb8);
+          cache->body_rgb[pixel] = 0xFF000000u | rgb8[0] | (rgb8[1] << 8) | (rgb8[2] << 16);
+          cache->body_depth[pixel] = packet.rh.ray.tfar[i];
+        }
       }
     }
   });

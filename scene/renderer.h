@@ -10,6 +10,7 @@
 //    mask allows (Eq. 4-6) and bilinearly sampled; machine hits are textured and shaded.
 #pragma once
 
+#include <array>
 #include <memory>
 #include <vector>
 
@@ -40,27 +41,34 @@ struct RenderOptions {
   float ghost_opacity = 0.35f;
 };
 
-// What does not change while a viewer holds still: per pixel, the dome triangle its ray hits
-// and where that point lands in each camera that images it (the best kMaxCandidates by
-// incidence angle, sorted). With it a frame costs a mask test and one or two texture samples
-// per pixel; only pixels the machine can cover are traced again. About 37 bytes per pixel.
+// What does not change while a viewer holds still in the upper frame: per pixel, the dome
+// triangle its ray hits, where that point lands in each camera that images it (the best
+// kMaxCandidates by incidence angle, sorted), and the links fixed in the upper frame, already
+// shaded. With it a frame costs a mask lookup and one or two texture samples per pixel; only
+// tiles the moving links can cover are traced again. 40 bytes per pixel.
 struct ViewCache {
   static constexpr int kMaxCandidates = 4;
-  struct Candidate {
-    std::uint8_t camera;
-    std::uint16_t u, v;      // pixel in the camera, 1/16 px fixed point
-    std::uint16_t incidence; // radians * kIncidenceScale
+  static constexpr std::uint16_t kNoCamera = 0xF;
+  static constexpr std::uint32_t kNoHit = 0xFFFFFFFFu;
+  static constexpr float kIncidenceScale = 65535.0f / 3.2f;  // radians -> units
+
+  struct DomePixel {
+    std::uint32_t triangle = kNoHit;   // dome triangle, kNoHit where the ray leaves the dome
+    std::uint16_t cameras = 0xFFFF;    // candidate k's camera in nibble k, kNoCamera: none
+    std::uint8_t levels = 0;           // candidate k's mip level in bits 2k..2k+1
+    std::uint16_t incidence[kMaxCandidates];  // radians * kIncidenceScale
+    std::uint16_t uv[2 * kMaxCandidates];     // pixel in the camera, 1 / 2^uv_shift px
   };
-  static constexpr float kPixelScale = 16.0f;
-  static constexpr float kIncidenceScale = 65535.0f / 3.2f;
 
   // The view it was built for, in the upper frame.
   Eigen::Matrix4d upper_from_view = Eigen::Matrix4d::Zero();
   VirtualCamera view;
-  std::vector<std::uint32_t> triangle;  // per pixel; kNoHit where the ray leaves the dome
-  std::vector<std::uint8_t> count;      // candidates per pixel
-  std::vector<Candidate> candidates;    // kMaxCandidates per pixel
-  static constexpr std::uint32_t kNoHit = 0xFFFFFFFFu;
+  int uv_shift = 4;  // fractional bits of `uv`: the most that fit the rig's widest camera
+  std::vector<DomePixel> dome;
+  // The links fixed in the upper frame: 0xAABBGGRR with AA = 0xFF where one is hit.
+  std::vector<std::uint32_t> body_rgb;
+  std::vector<float> body_depth;  // ray distance to that hit, +inf elsewhere
+  std::vector<std::uint8_t> tile_moving;  // per frame scratch: tiles the moving links can cover
 
   bool Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_from_v) const;
   size_t Bytes() const;
@@ -71,11 +79,19 @@ struct FrameState {
   JointAngles joint_angles;                       // validated
   double swing_rad = 0.0;
   std::vector<Eigen::Isometry3d> upper_from_links;
-  ScenePtr render_scene;                          // instance 0: dome, then visual links
-  std::vector<int> render_instance_link;          // instance id -> link index (-1: dome)
+  ScenePtr machine_scene;                         // visual meshes of every link
+  std::vector<int> machine_instance_link;         // instance id -> link index
+  ScenePtr moving_scene;                          // visual meshes of the links that move
+  std::vector<int> moving_instance_link;          // instance id -> link index
   ScenePtr occluder_scene;                        // moving hulls, upper frame
   std::vector<CameraMask> vertex_mask;            // proposed per-vertex camera mask
+  std::vector<CameraMask> triangle_mask;          // AND of its vertices' masks, per triangle
+  std::vector<BoundingSphere> moving_spheres;     // bound the moving links, upper frame
   std::vector<cv::Mat> images;                    // RGB8 per rig camera
+  // Per camera: images[c] and its halvings. A view samples the level whose pixels are about
+  // as large as its own footprint: sharper sampling would alias and touch more memory.
+  static constexpr int kMipLevels = 3;
+  std::vector<std::array<cv::Mat, kMipLevels>> mips;
   OcclusionStats occlusion;
 };
 
@@ -105,10 +121,28 @@ class Renderer {
 
  private:
   Renderer() = default;
+  void RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view, const VirtualCamera& view,
+                    const RenderOptions& options, cv::Mat* rgb) const;
+  void RenderCached(const FrameState& frame, const RenderOptions& options, ViewCache* cache, cv::Mat* rgb) const;
   void BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const;
+  struct TileProjections;
+  // Projects the dome points of one 4 x 4 tile into every camera that images them and picks
+  // each projection's mip level from its neighbours in the tile.
+  void ProjectTile(const int has_point[16], const Eigen::Vector3f points[16], const unsigned prims[16],
+                   TileProjections* out) const;
   // Projects dome point `p` (upper frame) into camera `c`: its pixel and incidence angle
   // (seed 000 Eq. 4). False when the camera does not image it inside its picture.
   bool ProjectDomePoint(int c, const Eigen::Vector3f& p, Eigen::Vector2d* pixel, float* incidence) const;
+  // Textured, shaded colour of a machine hit (0..255), seen along `d` (upper frame).
+  Eigen::Vector3f ShadeMachine(int link, const Eigen::Isometry3d& upper_from_link, unsigned prim, float u, float v,
+                               const Eigen::Vector3f& ng_link, const Eigen::Vector3f& d) const;
+  // Weight of the better camera (0..256) from the difference of two incidence angles in
+  // ViewCache units: seed 000 Eq. 6 tabulated once per rig.
+  int BlendWeight(int incidence_diff) const {
+    const size_t i = static_cast<size_t>(incidence_diff) >> kBlendShift;
+    return i < blend_lut_.size() ? blend_lut_[i] : 256;
+  }
+  static constexpr int kBlendShift = 3;
 
   Rig rig_;
   std::shared_ptr<EmbreeDevice> device_;
@@ -117,8 +151,13 @@ class Renderer {
   DomeMesh dome_;
   ScenePtr dome_scene_;
   DomeCameraMap map_;
+  std::vector<CameraMask> fov_triangle_mask_;               // conventional mode, per triangle
+  ScenePtr body_scene_;                                     // visual meshes fixed in the upper frame
+  std::vector<int> body_instance_link_;
+  std::vector<Eigen::Isometry3d> neutral_upper_from_links_;  // exact for the fixed links
   std::vector<Eigen::Matrix<float, 3, 4>> cam_from_upper_;  // per camera
   std::vector<Eigen::AlignedBox3f> link_bounds_;            // visual mesh bounds, link frame
+  std::vector<std::uint16_t> blend_lut_;
 };
 
 // Seed 000 Eq. 6: weight of the camera with the smaller incidence angle, given the difference
