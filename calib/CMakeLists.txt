@@ -1,7 +1,8 @@
-# calib: camera models behind one interface, and calibration file I/O.
+# calib: camera models behind one interface, calibration file I/O and procedures (DLT).
 add_library(excaview_calib
   camera_model.cc
   calib_io.cc
+  dlt.cc
   kannala_brandt_model.cc
   ocam_model.cc
   pinhole_model.cc

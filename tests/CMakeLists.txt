@@ -28,3 +28,7 @@ add_test(NAME RenderCli.BadInputIsAClearError
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/render_cli_test.sh
                  $<TARGET_FILE:excaview-render> $<TARGET_FILE:excaview-sim> ${EXCAVIEW_ASSETS_DIR})
 set_tests_properties(RenderCli.BadInputIsAClearError PROPERTIES LABELS cli TIMEOUT 300)
+
+add_test(NAME CalibCli.DltAndBadInput
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/calib_cli_test.sh $<TARGET_FILE:excaview-calib>)
+set_tests_properties(CalibCli.DltAndBadInput PROPERTIES LABELS cli TIMEOUT 60)

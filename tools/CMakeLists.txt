@@ -8,3 +8,6 @@ target_link_libraries(excaview-render PRIVATE excaview_sim excaview_cli_args abs
 
 add_executable(excaview-sim sim_main.cc)
 target_link_libraries(excaview-sim PRIVATE excaview_sim excaview_cli_args absl::strings excaview_warnings)
+
+add_executable(excaview-calib calib_main.cc)
+target_link_libraries(excaview-calib PRIVATE excaview_calib excaview_cli_args absl::strings absl::str_format excaview_warnings)
