@@ -1,7 +1,8 @@
 cmake_minimum_required(VERSION 3.22)
 project(excaview VERSION 0.1.0 LANGUAGES CXX)
 
-# One library per folder; arrows point one way: tools/sim -> scene -> calib.
+# One library per folder; arrows point one way: tools/sim -> scene -> calib; proto/ (the wire
+# API) is used only at the edge.
 option(EXCAVIEW_BUILD_TESTS "Build the test suite" ON)
 option(EXCAVIEW_BUILD_BENCH "Build the micro-benchmarks" ON)
 
@@ -33,7 +34,14 @@ find_package(tinyxml2 REQUIRED)
 find_package(absl REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
+# gRPC and protobuf. Debian 12 ships a CMake package for gRPC (gRPC::grpc++, the
+# grpc_cpp_plugin executable) but none for protobuf, which CMake's FindProtobuf module finds
+# instead (protobuf::libprotobuf, protobuf::protoc). The health and reflection services come
+# with gRPC (libgrpc++, libgrpc++_reflection); Debian ships no .proto files for them.
+find_package(Protobuf REQUIRED)
+find_package(gRPC CONFIG REQUIRED)
 
+add_subdirectory(proto)
 add_subdirectory(calib)
 add_subdirectory(scene)
 add_subdirectory(sim)
