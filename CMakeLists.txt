@@ -45,6 +45,7 @@ add_subdirectory(proto)
 add_subdirectory(calib)
 add_subdirectory(scene)
 add_subdirectory(sim)
+add_subdirectory(server)
 add_subdirectory(tools)
 
 if(EXCAVIEW_BUILD_TESTS)

@@ -109,6 +109,7 @@ class MachineModel {
   // into the limits. Nothing drawn depends on it.
   const std::vector<UrdfJoint>& passive_joints() const { return passive_; }
   const std::string& swing_joint() const { return swing_joint_; }
+  const std::string& robot_name() const { return robot_.name; }  // the URDF <robot name>
 
   // Checks every actuated joint has a finite angle within limits (+ tolerance) and returns the
   // angles clamped into the limits, passive joints filled in. Errors name the joint:

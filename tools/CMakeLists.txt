@@ -1,13 +1,29 @@
-# tools: the command-line programs.
-add_library(excaview_cli_args STATIC cli_args.cc)
+# tools: the command-line programs. excaview_cli_args holds what they share: option parsing
+# and the progress line for long work.
+add_library(excaview_cli_args STATIC cli_args.cc progress.cc)
 target_include_directories(excaview_cli_args PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(excaview_cli_args PUBLIC absl::status absl::statusor PRIVATE absl::strings excaview_warnings)
 
 add_executable(excaview-render render_main.cc)
 target_link_libraries(excaview-render PRIVATE excaview_sim excaview_cli_args absl::strings excaview_warnings)
 
+# Simulated sensor recordings (excaview-sim record): the simulator's output in the wire format.
+add_library(excaview_sim_record STATIC sim_record.cc)
+target_include_directories(excaview_sim_record PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(excaview_sim_record
+  PUBLIC excaview_sim excaview_server absl::status absl::statusor
+  PRIVATE absl::strings absl::str_format excaview_warnings)
+
 add_executable(excaview-sim sim_main.cc)
-target_link_libraries(excaview-sim PRIVATE excaview_sim excaview_cli_args absl::strings excaview_warnings)
+target_link_libraries(excaview-sim PRIVATE excaview_sim excaview_sim_record excaview_cli_args absl::strings
+                      excaview_warnings)
 
 add_executable(excaview-calib calib_main.cc)
 target_link_libraries(excaview-calib PRIVATE excaview_calib excaview_cli_args absl::strings absl::str_format excaview_warnings)
+
+add_executable(excaview-server server_main.cc)
+target_link_libraries(excaview-server PRIVATE excaview_server excaview_sim_record excaview_cli_args absl::strings
+                      excaview_warnings)
+
+add_executable(excaview-view view_main.cc)
+target_link_libraries(excaview-view PRIVATE excaview_proto excaview_cli_args absl::strings excaview_warnings)

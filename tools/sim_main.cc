@@ -1,7 +1,10 @@
 // excaview-sim: the simulator's command line (rig files, camera images, the site).
+#include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <optional>
 
 #include "absl/strings/str_cat.h"
 #include "scene/image_io.h"
@@ -9,6 +12,8 @@
 #include "sim/sim_rig.h"
 #include "sim/simulator.h"
 #include "tools/cli_args.h"
+#include "tools/progress.h"
+#include "tools/sim_record.h"
 
 namespace excaview::tools {
 namespace {
@@ -27,28 +32,58 @@ constexpr char kUsage[] = R"(excaview-sim: the ground-truth simulator.
       measures arm removal against the ground truth in an N x N bird's-eye view at M m/px:
       the arm-occluded area, the share restored, remnants, NCC with the truth (and writes the
       images into DIR when given)
+  excaview-sim record -o FILE [--rig FILE] [--start S] [--duration S] [--fps F] [--quality Q]
+                      [--description TEXT]
+      records the rig's cameras (JPEG, quality Q, default 90) and joints at F frames per
+      second (default 15, at most 120) for S seconds (default 6) of the digging cycle from
+      time --start (default 0) into the recording FILE (.exvrec, docs/API.md); the default
+      rig is the 2048 px one, assets/sim_rig/rig_512.yaml is about 15 times faster
   excaview-sim describe-site
       prints the site (cloth, pit, obstacles) as JSON
 )";
 
-struct LoadedSimulator {
-  scene::Rig rig;
-  std::shared_ptr<scene::EmbreeDevice> device;
-  std::unique_ptr<sim::Simulator> simulator;
-};
-
-absl::StatusOr<LoadedSimulator> LoadSimulator(const std::string& rig_path) {
-  LoadedSimulator out;
-  auto rig = scene::ReadRig(rig_path);
-  if (!rig.ok()) return rig.status();
-  out.rig = std::move(*rig);
-  auto device = scene::EmbreeDevice::Create();
-  if (!device.ok()) return device.status();
-  out.device = std::move(*device);
-  auto simulator = sim::Simulator::Create(out.rig, out.device);
-  if (!simulator.ok()) return simulator.status();
-  out.simulator = std::move(*simulator);
-  return out;
+absl::Status Record(const CliArgs& args) {
+  SimRecordOptions options;
+  options.output = args.Get("o");
+  options.rig = args.Get("rig");
+  options.description = args.Get("description");
+  auto start = args.GetDouble("start", options.start_s);
+  auto duration = args.GetDouble("duration", options.duration_s);
+  auto fps = args.GetDouble("fps", options.fps);
+  auto quality = args.GetDouble("quality", options.jpeg_quality);
+  for (const auto* value : {&start, &duration, &fps, &quality}) {
+    if (!value->ok()) return value->status();
+  }
+  if (!(*quality >= 1 && *quality <= 100) || *quality != std::floor(*quality)) {
+    return absl::InvalidArgumentError(absl::StrCat("--quality must be an integer in 1..100, got ", args.Get("quality")));
+  }
+  options.start_s = *start;
+  options.duration_s = *duration;
+  options.fps = *fps;
+  options.jpeg_quality = static_cast<int>(*quality);
+  const auto began = std::chrono::steady_clock::now();
+  auto first_frame = began;
+  std::optional<ProgressBar> bar;  // started at the first frame: its ETA leaves out the setup
+  int frames = 0;
+  const absl::Status status = RecordSimulatedCycle(options, [&](int done, int total) {
+    if (done == 0) {
+      first_frame = std::chrono::steady_clock::now();
+      bar.emplace("record");
+    }
+    bar->Update(done, total);
+    frames = done;
+  });
+  if (bar) bar->Finish();
+  if (!status.ok()) return status;
+  const auto end = std::chrono::steady_clock::now();
+  const double seconds = std::chrono::duration<double>(end - began).count();
+  const double frame_seconds = std::chrono::duration<double>(end - first_frame).count();
+  std::error_code ec;
+  const std::uintmax_t bytes = fs::file_size(options.output, ec);
+  std::fprintf(stderr, "%s: %d frames, %ju bytes, %.1f s (%.1f s setup, %.2f s per frame)\n", options.output.c_str(),
+               frames, ec ? std::uintmax_t{0} : bytes, seconds, seconds - frame_seconds,
+               frames > 0 ? frame_seconds / frames : 0.0);
+  return absl::OkStatus();
 }
 
 absl::Status Run(int argc, char** argv) {
@@ -57,7 +92,9 @@ absl::Status Run(int argc, char** argv) {
     return argc < 2 ? absl::InvalidArgumentError("missing command") : absl::OkStatus();
   }
   const std::string command = argv[1];
-  auto parsed = CliArgs::Parse(argc - 1, argv + 1, {"size", "o", "time", "rig", "scale"}, {"no-machine"});
+  auto parsed = CliArgs::Parse(argc - 1, argv + 1,
+                               {"size", "o", "time", "rig", "scale", "start", "duration", "fps", "quality", "description"},
+                               {"no-machine"});
   if (!parsed.ok()) return parsed.status();
   const CliArgs& args = *parsed;
   const fs::path assets = sim::DefaultAssetsDir();
@@ -138,7 +175,9 @@ absl::Status Run(int argc, char** argv) {
     std::fprintf(stderr, "images and joints.txt written to %s/\n", dir.c_str());
     return absl::OkStatus();
   }
-  return absl::InvalidArgumentError(absl::StrCat("unknown command '", command, "' (write-rig, cameras, fidelity, describe-site)"));
+  if (command == "record") return Record(args);
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown command '", command, "' (write-rig, cameras, fidelity, record, describe-site)"));
 }
 
 }  // namespace
