@@ -55,6 +55,15 @@ absl::StatusOr<cv::Mat> JpegCodec::Decode(const std::uint8_t* data, size_t size,
   return rgb;
 }
 
+absl::StatusOr<std::pair<int, int>> JpegCodec::ReadSize(const std::uint8_t* data, size_t size) {
+  int width = 0, height = 0, subsamp = 0, colorspace = 0;
+  auto* handle = static_cast<tjhandle>(decompressor_);
+  if (size == 0 || tjDecompressHeader3(handle, data, static_cast<unsigned long>(size), &width, &height, &subsamp, &colorspace) != 0) {
+    return absl::InvalidArgumentError(absl::StrCat("not a JPEG: ", size == 0 ? "empty" : tjGetErrorStr2(handle)));
+  }
+  return std::make_pair(width, height);
+}
+
 absl::Status WriteImage(const std::filesystem::path& path, const cv::Mat& rgb, int jpeg_quality) {
   const std::string ext = absl::AsciiStrToLower(path.extension().string());
   if (ext == ".jpg" || ext == ".jpeg") {

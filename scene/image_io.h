@@ -26,6 +26,8 @@ class JpegCodec {
   absl::Status Encode(const cv::Mat& rgb, int quality, std::vector<std::uint8_t>* out);
   // Decodes into RGB8. `scale_denom` 1, 2, 4 or 8 decodes at 1/n size (TurboJPEG's DCT scaling).
   absl::StatusOr<cv::Mat> Decode(const std::uint8_t* data, size_t size, int scale_denom = 1);
+  // Width and height from the JPEG header alone (no decoding): InvalidArgument if there is none.
+  absl::StatusOr<std::pair<int, int>> ReadSize(const std::uint8_t* data, size_t size);
 
  private:
   void* compressor_;

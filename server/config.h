@@ -1,0 +1,26 @@
+// The daemon's configuration file (YAML). Every key is optional; unknown keys are errors.
+//
+//   listen: 127.0.0.1:50051         # host:port; 0.0.0.0:50051 to serve the network
+//   rig: ../assets/sim_rig/rig.yaml # relative to this file's folder
+//   record: /var/lib/excaview/session.exvrec   # record the machine's stream (optional)
+//   limits:
+//     max_viewers: 16
+//     max_width: 4096
+//     max_height: 4096
+//     max_fps: 0                    # per viewer; 0 = no cap
+//     max_message_mb: 64            # one SensorFrame
+//     max_image_mb: 16              # one JPEG
+//   stale_after_s: 0.25             # a camera silent this long is reported stale
+#pragma once
+
+#include <filesystem>
+
+#include "absl/status/statusor.h"
+#include "server/daemon.h"
+
+namespace excaview::server {
+
+// Errors name the file and line (InvalidArgument), or NotFound.
+absl::StatusOr<DaemonOptions> ReadDaemonConfig(const std::filesystem::path& path);
+
+}  // namespace excaview::server

@@ -1,0 +1,112 @@
+// excaview's render daemon: the gRPC services (machine ingest, operator views), the pipeline
+// thread and the viewers' render loops, around one Renderer.
+//
+// Threads: gRPC's sync server gives every stream its own thread. The machine's stream
+// validates and publishes sensor snapshots; the pipeline thread turns the newest snapshot
+// into a FrameState; each viewer's thread renders the newest FrameState for its own view
+// (TBB spreads one render over the cores) and writes one frame at a time, so a slow viewer
+// only skips states (latest wins) and never holds more than its one frame.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include <grpcpp/grpcpp.h>
+
+#include "absl/status/statusor.h"
+#include "excaview/v1/excaview.grpc.pb.h"
+#include "scene/renderer.h"
+#include "server/pipeline.h"
+#include "server/recording.h"
+#include "server/rig_proto.h"
+#include "server/sensor_ingest.h"
+#include "server/stats.h"
+#include "server/view_request.h"
+
+namespace excaview::server {
+
+struct DaemonOptions {
+  std::string listen = "127.0.0.1:50051";  // host:port; port 0 picks a free one
+  std::filesystem::path rig_path;
+  ViewLimits view_limits;
+  int max_viewers = 16;
+  // A camera (or the whole machine) silent for longer than this is reported stale.
+  double stale_after_s = 0.25;
+  std::int64_t max_message_bytes = kDefaultMaxMessageBytes;
+  std::int64_t max_image_bytes = kDefaultMaxImageBytes;
+  // When set, every accepted machine message is appended to this recording.
+  std::filesystem::path record_path;
+};
+
+class Daemon {
+ public:
+  // Loads the rig (a few seconds: machine meshes, dome, dome-camera map), starts the
+  // pipeline and listens. Errors: the rig (InvalidArgument/NotFound), the address
+  // (Unavailable).
+  static absl::StatusOr<std::unique_ptr<Daemon>> Start(const DaemonOptions& options);
+  ~Daemon();
+
+  // host:port actually listened on.
+  const std::string& address() const { return address_; }
+  int port() const { return port_; }
+  const scene::Renderer& renderer() const { return *renderer_; }
+  const Pipeline& pipeline() const { return *pipeline_; }
+  v1::Stats Stats() const;
+
+  // Stops accepting, ends every stream with UNAVAILABLE within `grace`, stops the pipeline.
+  void Shutdown(std::chrono::milliseconds grace = std::chrono::milliseconds(1500));
+  bool shutting_down() const { return stopping_.load(); }
+
+ private:
+  class IngestService;
+  class ViewService;
+  class ViewReactor;
+  friend class IngestService;
+  friend class ViewService;
+  friend class ViewReactor;
+  Daemon() = default;
+
+  struct ViewerInfo {
+    std::string peer;
+    std::int64_t connected_unix_us = 0;
+    int width = 0, height = 0;
+    std::uint64_t request_id = 0;
+    std::uint64_t frames_sent = 0, frames_skipped = 0;
+    std::shared_ptr<TimingWindow> latency;  // also gives the frame rate
+  };
+
+  // Renders `view` from `state` into a Frame (everything but sequence and sent time).
+  absl::Status RenderFrame(const PreparedState& state, const ResolvedView& view, scene::ViewCache* cache,
+                           scene::JpegCodec* codec, v1::Frame* frame);
+
+  DaemonOptions options_;
+  std::shared_ptr<scene::EmbreeDevice> device_;
+  std::unique_ptr<scene::Renderer> renderer_;
+  v1::Rig rig_proto_;
+  std::unique_ptr<SensorIngest> ingest_;
+  std::unique_ptr<Pipeline> pipeline_;
+  std::unique_ptr<IngestService> ingest_service_;
+  std::unique_ptr<ViewService> view_service_;
+  std::unique_ptr<grpc::Server> server_;
+  std::string address_;
+  int port_ = 0;
+  std::atomic<bool> stopping_{false};
+  std::int64_t started_unix_us_ = 0;
+
+  std::mutex record_mu_;
+  std::unique_ptr<RecordingWriter> recorder_;
+
+  TimingWindow ingest_times_, render_times_, encode_times_;
+  mutable std::mutex viewers_mu_;
+  std::map<std::uint64_t, ViewerInfo> viewers_;
+  std::uint64_t next_viewer_id_ = 1;
+};
+
+std::int64_t NowUnixUs();
+
+}  // namespace excaview::server

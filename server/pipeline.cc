@@ -1,0 +1,116 @@
+#include "server/pipeline.h"
+
+#include <algorithm>
+
+#include <tbb/parallel_for.h>
+
+#include "scene/image_io.h"
+#include "server/log.h"
+
+namespace excaview::server {
+
+Pipeline::Pipeline(const scene::Renderer& renderer, SensorIngest& ingest) : renderer_(renderer), ingest_(ingest) {
+  const auto& cameras = renderer.rig().cameras;
+  for (const scene::RigCamera& cam : cameras) {
+    // Until a camera sends its first image its part of the dome is black.
+    images_.push_back(cv::Mat::zeros(cam.model.height(), cam.model.width(), CV_8UC3));
+  }
+  decoded_from_.resize(cameras.size());
+  image_capture_.assign(cameras.size(), 0);
+}
+
+Pipeline::~Pipeline() { Stop(); }
+
+void Pipeline::Start() {
+  stop_ = false;
+  thread_ = std::thread([this] { Run(); });
+}
+
+void Pipeline::Stop() {
+  stop_ = true;
+  ingest_.WakeAll();
+  published_.notify_all();
+  if (thread_.joinable()) thread_.join();
+}
+
+std::shared_ptr<const PreparedState> Pipeline::Latest() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return latest_;
+}
+
+std::shared_ptr<const PreparedState> Pipeline::WaitNewer(std::uint64_t seen, std::chrono::milliseconds timeout) const {
+  std::unique_lock<std::mutex> lock(mu_);
+  published_.wait_for(lock, timeout, [&] { return stop_.load() || (latest_ && latest_->sequence > seen); });
+  if (latest_ && latest_->sequence > seen) return latest_;
+  return nullptr;
+}
+
+void Pipeline::Run() {
+  std::uint64_t seen_version = 0;
+  std::uint64_t sequence = 0;
+  while (!stop_) {
+    std::shared_ptr<const SensorSnapshot> snap = ingest_.WaitNewer(seen_version, std::chrono::milliseconds(100));
+    if (!snap) continue;
+    if (seen_version != 0 && snap->version > seen_version + 1) superseded_ += snap->version - seen_version - 1;
+    seen_version = snap->version;
+    if (!snap->has_joints) continue;  // the arm's pose is needed before anything can be removed
+
+    const auto t0 = std::chrono::steady_clock::now();
+    // Decode only cameras whose JPEG changed since the last state, in parallel.
+    std::vector<int> todo;
+    for (size_t c = 0; c < snap->cameras.size(); ++c) {
+      if (snap->cameras[c].jpeg && snap->cameras[c].jpeg != decoded_from_[c]) todo.push_back(static_cast<int>(c));
+    }
+    std::vector<absl::Status> errors(todo.size());
+    tbb::parallel_for(size_t{0}, todo.size(), [&](size_t k) {
+      thread_local scene::JpegCodec codec;
+      const int c = todo[k];
+      const std::string& jpeg = *snap->cameras[c].jpeg;
+      auto rgb = codec.Decode(reinterpret_cast<const std::uint8_t*>(jpeg.data()), jpeg.size());
+      if (!rgb.ok()) {
+        errors[k] = rgb.status();
+        return;
+      }
+      images_[c] = *std::move(rgb);
+      image_capture_[c] = snap->cameras[c].capture_unix_us;
+    });
+    for (size_t k = 0; k < todo.size(); ++k) {
+      const int c = todo[k];
+      decoded_from_[c] = snap->cameras[c].jpeg;  // a corrupt JPEG is not retried
+      if (!errors[k].ok()) {
+        ingest_.CountRejection(v1::REJECT_REASON_UNDECODABLE_IMAGE);
+        Log(LogLevel::kWarning, "pipeline", {{"camera", renderer_.rig().cameras[c].id},
+                                             {"error", std::string(errors[k].message())}});
+      }
+    }
+    const auto t1 = std::chrono::steady_clock::now();
+    if (!todo.empty()) decode_.Add(std::chrono::duration<double, std::milli>(t1 - t0).count());
+
+    // cv::Mat headers share pixels: the frame keeps these buffers alive after images_ moves
+    // on to newer decodes (Decode allocates fresh ones).
+    auto frame = renderer_.PrepareFrame(snap->joints, images_);
+    if (!frame.ok()) {
+      Log(LogLevel::kError, "pipeline", {{"error", std::string(frame.status().message())}});
+      continue;
+    }
+    prepare_.Add(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count());
+
+    auto state = std::make_shared<PreparedState>();
+    state->sequence = ++sequence;
+    state->frame = *std::move(frame);
+    state->sensors = snap;
+    state->capture_unix_us = snap->joints_capture_unix_us;
+    for (size_t c = 0; c < images_.size(); ++c) {
+      state->camera_present.push_back(decoded_from_[c] != nullptr && image_capture_[c] != 0);
+      state->camera_capture_unix_us.push_back(image_capture_[c]);
+      if (image_capture_[c] != 0) state->capture_unix_us = std::min(state->capture_unix_us, image_capture_[c]);
+    }
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      latest_ = std::move(state);
+    }
+    published_.notify_all();
+  }
+}
+
+}  // namespace excaview::server

@@ -1,0 +1,68 @@
+// The per-machine pipeline thread: turns the newest sensor snapshot into an immutable frame
+// state (decoded images, posed machine, occlusion pass) that every viewer renders from.
+// Latest wins: snapshots that arrive while a state is being prepared are folded into the next.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "scene/renderer.h"
+#include "server/sensor_ingest.h"
+#include "server/stats.h"
+
+namespace excaview::server {
+
+struct PreparedState {
+  std::uint64_t sequence = 0;  // 1, 2, ... per state prepared
+  std::shared_ptr<const scene::FrameState> frame;
+  std::shared_ptr<const SensorSnapshot> sensors;
+  // Per rig camera: an image has been decoded for it (false: black, never received).
+  std::vector<bool> camera_present;
+  // Per rig camera: capture time of the image in use (0 if none).
+  std::vector<std::int64_t> camera_capture_unix_us;
+  std::int64_t capture_unix_us = 0;  // earliest capture among the images and joints in use
+};
+
+class Pipeline {
+ public:
+  Pipeline(const scene::Renderer& renderer, SensorIngest& ingest);
+  ~Pipeline();
+  void Start();
+  void Stop();
+
+  std::shared_ptr<const PreparedState> Latest() const;
+  // Blocks until a state newer than `seen` exists, `timeout` passes or Stop() (then null).
+  std::shared_ptr<const PreparedState> WaitNewer(std::uint64_t seen, std::chrono::milliseconds timeout) const;
+
+  const TimingWindow& decode_times() const { return decode_; }
+  const TimingWindow& prepare_times() const { return prepare_; }
+  std::uint64_t snapshots_superseded() const { return superseded_.load(); }
+
+ private:
+  void Run();
+
+  const scene::Renderer& renderer_;
+  SensorIngest& ingest_;
+  std::thread thread_;
+  std::atomic<bool> stop_{false};
+  mutable std::mutex mu_;
+  mutable std::condition_variable published_;
+  std::shared_ptr<const PreparedState> latest_;
+  TimingWindow decode_, prepare_;
+  std::atomic<std::uint64_t> superseded_{0};
+
+  // Decoded images and the JPEG each came from (pipeline thread only).
+  std::vector<cv::Mat> images_;
+  std::vector<std::shared_ptr<const std::string>> decoded_from_;
+  std::vector<std::int64_t> image_capture_;
+};
+
+}  // namespace excaview::server

@@ -1,0 +1,497 @@
+// The daemon for real on a loopback port: a replayed simulated machine feeds it over the
+// machine API, operator clients view over the operator API.
+#include "server/daemon.h"
+
+#include <fstream>
+#include <future>
+#include <thread>
+
+#include <grpcpp/generic/generic_stub.h>
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+
+#include "excaview/v1/excaview.grpc.pb.h"
+#include "scene/image_io.h"
+#include "server/log.h"
+#include "server/recording.h"
+#include "server/replayer.h"
+#include "server/rig_proto.h"
+#include "sim/simulator.h"
+
+namespace excaview::server {
+namespace {
+
+using namespace std::chrono_literals;
+
+const std::string kRig = std::string(EXCAVIEW_ASSETS_DIR) + "/sim_rig/rig_512.yaml";
+constexpr int kFrames = 6;
+constexpr double kStartS = 7.0, kFps = 15.0;
+
+// Renders a short digging sequence of the 512 px rig into a recording, once per test binary.
+std::string MakeRecording() {
+  static const std::string path = [] {
+    const std::string p = ::testing::TempDir() + "/daemon_test.exvrec";
+    auto device = *scene::EmbreeDevice::Create();
+    auto rig = *scene::ReadRig(kRig);
+    auto sim = *sim::Simulator::Create(rig, device);
+    v1::RecordingHeader header;
+    *header.mutable_rig() = RigToProto(rig, sim->machine());
+    auto writer = *RecordingWriter::Create(p, header);
+    scene::JpegCodec codec;
+    const std::int64_t t0 = NowUnixUs();
+    for (int i = 0; i < kFrames; ++i) {
+      const double t = kStartS + i / kFps;
+      const scene::JointAngles angles = sim::DiggingCycle::At(t);
+      const std::int64_t capture = t0 + static_cast<std::int64_t>((t - kStartS) * 1e6);
+      auto images = *sim->RenderCameras(angles);
+      v1::RecordedFrame rec;
+      rec.set_received_unix_us(capture);
+      v1::SensorFrame* f = rec.mutable_frame();
+      f->set_sequence(i + 1);
+      for (size_t c = 0; c < images.size(); ++c) {
+        std::vector<std::uint8_t> jpeg;
+        EXPECT_TRUE(codec.Encode(images[c], 92, &jpeg).ok());
+        v1::CameraImage* im = f->add_images();
+        im->set_camera_id(rig.cameras[c].id);
+        im->set_capture_unix_us(capture);
+        im->set_jpeg(jpeg.data(), jpeg.size());
+      }
+      f->mutable_joints()->set_capture_unix_us(capture);
+      for (const auto& [name, value] : angles) (*f->mutable_joints()->mutable_positions())[name] = value;
+      EXPECT_TRUE(writer->Append(rec).ok());
+    }
+    EXPECT_TRUE(writer->Close().ok());
+    return p;
+  }();
+  return path;
+}
+
+std::shared_ptr<grpc::Channel> Connect(const std::string& address) {
+  grpc::ChannelArguments args;
+  args.SetMaxReceiveMessageSize(-1);
+  args.SetMaxSendMessageSize(-1);
+  return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
+}
+
+cv::Mat DecodeFrame(const v1::Frame& f) {
+  scene::JpegCodec codec;
+  auto rgb = codec.Decode(reinterpret_cast<const std::uint8_t*>(f.jpeg().data()), f.jpeg().size());
+  return rgb.ok() ? *rgb : cv::Mat();
+}
+
+// A viewer on its own thread, keeping its newest frames.
+class Viewer {
+ public:
+  Viewer(const std::shared_ptr<grpc::Channel>& channel, const v1::ViewRequest& request)
+      : stub_(v1::OperatorView::NewStub(channel)) {
+    stream_ = stub_->StreamView(&context_);
+    stream_->Write(request);
+    thread_ = std::thread([this] {
+      v1::Frame f;
+      while (stream_->Read(&f)) {
+        std::lock_guard<std::mutex> lock(mu_);
+        frames_.push_back(f);
+        if (frames_.size() > 8) frames_.erase(frames_.begin());
+        ++count_;
+      }
+      status_ = stream_->Finish();
+      done_ = true;
+    });
+  }
+  ~Viewer() {
+    context_.TryCancel();
+    thread_.join();
+  }
+  int count() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return count_;
+  }
+  std::vector<v1::Frame> frames() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return frames_;
+  }
+  bool WaitFor(int n, std::chrono::milliseconds timeout) {
+    const auto end = std::chrono::steady_clock::now() + timeout;
+    while (count() < n && !done_ && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(20ms);
+    return count() >= n;
+  }
+  void Cancel() { context_.TryCancel(); }
+  bool done() const { return done_; }
+  grpc::Status status() const { return status_; }
+
+ private:
+  std::unique_ptr<v1::OperatorView::Stub> stub_;
+  grpc::ClientContext context_;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::ViewRequest, v1::Frame>> stream_;
+  std::thread thread_;
+  std::mutex mu_;
+  std::vector<v1::Frame> frames_;
+  int count_ = 0;
+  std::atomic<bool> done_{false};
+  grpc::Status status_;
+};
+
+v1::ViewRequest Preset(v1::ViewPreset preset, int w = 320, int h = 180) {
+  v1::ViewRequest r;
+  r.set_preset(preset);
+  r.set_width(w);
+  r.set_height(h);
+  r.set_request_id(static_cast<std::uint64_t>(preset) + 100);
+  return r;
+}
+
+class DaemonTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    SetLogQuiet(true);
+    DaemonOptions options;
+    options.listen = "127.0.0.1:0";
+    options.rig_path = kRig;
+    options.max_viewers = 4;
+    options.max_image_bytes = 1 << 20;
+    options.max_message_bytes = 8 << 20;
+    options.view_limits.max_width = 1920;
+    options.view_limits.max_height = 1080;
+    auto daemon = Daemon::Start(options);
+    ASSERT_TRUE(daemon.ok()) << daemon.status();
+    daemon_ = std::move(*daemon);
+  }
+  static void TearDownTestSuite() { daemon_.reset(); }
+
+  void StartReplay() {
+    ReplayOptions replay;
+    replay.recording = MakeRecording();
+    replay.target = daemon_->address();
+    auto r = Replayer::Start(replay);
+    ASSERT_TRUE(r.ok()) << r.status();
+    replayer_ = std::move(*r);
+  }
+
+  static inline std::unique_ptr<Daemon> daemon_;
+  std::unique_ptr<Replayer> replayer_;
+};
+
+TEST_F(DaemonTest, TwoViewersGetDifferentFramesThatMatchTheOfflineRenderer) {
+  StartReplay();
+  auto channel = Connect(daemon_->address());
+  Viewer top(channel, Preset(v1::VIEW_PRESET_BIRDSEYE));
+  Viewer rear(channel, Preset(v1::VIEW_PRESET_REAR));
+  ASSERT_TRUE(top.WaitFor(4, 60s));
+  ASSERT_TRUE(rear.WaitFor(4, 60s));
+
+  const v1::Frame a = top.frames().back(), b = rear.frames().back();
+  EXPECT_EQ(a.request_id(), 101u);
+  EXPECT_EQ(b.request_id(), 102u);
+  const cv::Mat ra = DecodeFrame(a), rb = DecodeFrame(b);
+  ASSERT_FALSE(ra.empty());
+  ASSERT_FALSE(rb.empty());
+  EXPECT_EQ(ra.cols, 320);
+  EXPECT_EQ(ra.rows, 180);
+  EXPECT_GT(cv::norm(ra, rb, cv::NORM_L1) / ra.total(), 20.0) << "two views should not look alike";
+  EXPECT_FALSE(a.stale());
+  ASSERT_EQ(a.cameras_size(), 4);
+  for (const v1::CameraStatus& c : a.cameras()) EXPECT_EQ(c.state(), v1::CAMERA_STATE_FRESH) << c.camera_id();
+  // Sequences never skip within a stream.
+  auto frames = top.frames();
+  for (size_t i = 1; i < frames.size(); ++i) EXPECT_EQ(frames[i].sequence(), frames[i - 1].sequence() + 1);
+
+  // The same frame offline: the replay's sensor frame k is recording frame (k - 1) mod N.
+  auto reader = *RecordingReader::Open(MakeRecording());
+  for (const auto& [f, preset] : {std::pair{a, "birdseye"}, std::pair{b, "rear"}}) {
+    auto rec = *reader->Read((f.sensor_frame_sequence() - 1) % kFrames);
+    scene::JpegCodec codec;
+    std::vector<cv::Mat> images;
+    for (const v1::CameraImage& im : rec.frame().images()) {
+      images.push_back(*codec.Decode(reinterpret_cast<const std::uint8_t*>(im.jpeg().data()), im.jpeg().size()));
+    }
+    scene::JointAngles angles(rec.frame().joints().positions().begin(), rec.frame().joints().positions().end());
+    for (const auto& [name, value] : f.joint_positions()) EXPECT_NEAR(angles[name], value, 1e-9) << name;
+    auto state = daemon_->renderer().PrepareFrame(angles, images);
+    ASSERT_TRUE(state.ok());
+    auto view = scene::ViewPreset(preset, 320, 180, 0.02);
+    cv::Mat offline;
+    daemon_->renderer().Render(**state, *view, {}, &offline);
+    const cv::Mat live = DecodeFrame(f);
+    cv::Mat diff;
+    cv::absdiff(live, offline, diff);
+    // JPEG at quality 85 on top of the same render.
+    EXPECT_LT(cv::mean(diff)[0], 4.0) << "frame " << f.sensor_frame_sequence();
+  }
+  replayer_->Stop();
+}
+
+TEST_F(DaemonTest, HealthSaysServingAndReflectionListsTheServices) {
+  auto channel = Connect(daemon_->address());
+  grpc::GenericStub stub(channel);
+  // grpc.health.v1.HealthCheckRequest{service: ""} is empty; the reply {status: SERVING} is
+  // field 1 = 1.
+  {
+    grpc::ClientContext context;
+    grpc::Slice empty(std::string{});
+    grpc::ByteBuffer request(&empty, 1), reply;
+    std::promise<grpc::Status> done;
+    stub.UnaryCall(&context, "/grpc.health.v1.Health/Check", grpc::StubOptions(), &request, &reply,
+                   [&](grpc::Status s) { done.set_value(s); });
+    ASSERT_TRUE(done.get_future().get().ok());
+    std::vector<grpc::Slice> slices;
+    ASSERT_TRUE(reply.Dump(&slices).ok());
+    std::string bytes;
+    for (const auto& s : slices) bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
+    EXPECT_EQ(bytes, std::string("\x08\x01", 2));
+  }
+  // ServerReflectionRequest{list_services: ""} (field 7) over the bidirectional call.
+  {
+    grpc::ClientContext context;
+    grpc::CompletionQueue cq;
+    auto call = stub.PrepareCall(&context, "/grpc.reflection.v1alpha.ServerReflection/ServerReflectionInfo", &cq);
+    void* tag;
+    bool ok;
+    call->StartCall(reinterpret_cast<void*>(1));
+    ASSERT_TRUE(cq.Next(&tag, &ok) && ok);
+    const std::string req("\x3a\x00", 2);
+    grpc::Slice slice(req);
+    grpc::ByteBuffer request(&slice, 1), reply;
+    call->Write(request, reinterpret_cast<void*>(2));
+    ASSERT_TRUE(cq.Next(&tag, &ok) && ok);
+    call->Read(&reply, reinterpret_cast<void*>(3));
+    ASSERT_TRUE(cq.Next(&tag, &ok) && ok);
+    std::vector<grpc::Slice> slices;
+    ASSERT_TRUE(reply.Dump(&slices).ok());
+    std::string bytes;
+    for (const auto& s : slices) bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
+    EXPECT_NE(bytes.find("excaview.v1.OperatorView"), std::string::npos);
+    EXPECT_NE(bytes.find("excaview.v1.MachineIngest"), std::string::npos);
+    EXPECT_NE(bytes.find("grpc.health.v1.Health"), std::string::npos);
+    context.TryCancel();
+    grpc::Status finished;
+    call->Finish(&finished, reinterpret_cast<void*>(4));
+    while (cq.Next(&tag, &ok) && tag != reinterpret_cast<void*>(4)) {
+    }
+    cq.Shutdown();
+    while (cq.Next(&tag, &ok)) {
+    }
+  }
+}
+
+TEST_F(DaemonTest, BadViewRequestsAreClearErrors) {
+  auto channel = Connect(daemon_->address());
+  auto stub = v1::OperatorView::NewStub(channel);
+  auto snapshot = [&](const v1::ViewRequest& r) {
+    grpc::ClientContext context;
+    v1::Frame f;
+    return stub->Snapshot(&context, r, &f);
+  };
+  v1::ViewRequest big = Preset(v1::VIEW_PRESET_REAR, 4000, 3000);
+  EXPECT_EQ(snapshot(big).error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  v1::ViewRequest fov = Preset(v1::VIEW_PRESET_REAR);
+  fov.set_horizontal_fov_deg(200);
+  const grpc::Status s = snapshot(fov);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(s.error_message().find("horizontal_fov_deg"), std::string::npos) << s.error_message();
+  v1::ViewRequest neg;
+  neg.set_width(-5);
+  EXPECT_EQ(snapshot(neg).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+
+  // A bad request on a live stream ends that stream with the error.
+  v1::ViewRequest bad_quality = Preset(v1::VIEW_PRESET_LEFT);
+  bad_quality.set_jpeg_quality(101);
+  Viewer v(channel, bad_quality);
+  for (int i = 0; i < 200 && !v.done(); ++i) std::this_thread::sleep_for(20ms);
+  ASSERT_TRUE(v.done());
+  EXPECT_EQ(v.status().error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+}
+
+TEST_F(DaemonTest, EmptySnapshotRequestGetsTheDefaultView) {
+  StartReplay();
+  auto stub = v1::OperatorView::NewStub(Connect(daemon_->address()));
+  for (int i = 0; i < 300 && !daemon_->pipeline().Latest(); ++i) std::this_thread::sleep_for(20ms);
+  grpc::ClientContext context;
+  v1::Frame f;
+  const grpc::Status s = stub->Snapshot(&context, v1::ViewRequest(), &f);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  EXPECT_EQ(f.width(), 1280);
+  EXPECT_EQ(f.height(), 720);
+  EXPECT_EQ(f.view().projection(), v1::PROJECTION_ORTHOGRAPHIC);
+  EXPECT_DOUBLE_EQ(f.view().metres_per_pixel(), 0.02);
+  EXPECT_EQ(DecodeFrame(f).cols, 1280);
+  replayer_->Stop();
+}
+
+// The machine side: every kind of bad part is rejected with its reason in the ack and counted,
+// the good parts of the same stream are used, and a viewer keeps getting new states.
+TEST_F(DaemonTest, BadSensorInputIsRejectedWithAReasonAndViewersCarryOn) {
+  auto channel = Connect(daemon_->address());
+  auto ingest = v1::MachineIngest::NewStub(channel);
+  {
+    grpc::ClientContext context;
+    v1::Rig rig;
+    ASSERT_TRUE(ingest->GetRig(&context, v1::GetRigRequest(), &rig).ok());
+    ASSERT_EQ(rig.cameras_size(), 4);
+    EXPECT_EQ(rig.cameras(0).width(), 512);
+    EXPECT_EQ(rig.swing_joint(), "swing_joint");
+  }
+  auto reader = *RecordingReader::Open(MakeRecording());
+  Viewer viewer(channel, Preset(v1::VIEW_PRESET_REAR));
+
+  grpc::ClientContext context;
+  auto stream = ingest->StreamSensorFrames(&context);
+  std::int64_t now = NowUnixUs();
+  std::uint64_t seq = 0;
+  auto good = [&](size_t i) {
+    v1::SensorFrame f = reader->Read(i % kFrames)->frame();
+    now += 66666;
+    for (auto& im : *f.mutable_images()) im.set_capture_unix_us(now);
+    f.mutable_joints()->set_capture_unix_us(now);
+    f.set_sequence(++seq);
+    return f;
+  };
+  auto send = [&](const v1::SensorFrame& f) {
+    EXPECT_TRUE(stream->Write(f));
+    v1::SensorFrameAck ack;
+    EXPECT_TRUE(stream->Read(&ack));
+    EXPECT_EQ(ack.sequence(), f.sequence());
+    return ack;
+  };
+  auto reason_of = [](const v1::SensorFrameAck& ack) {
+    return ack.rejections_size() ? ack.rejections(0).reason() : v1::REJECT_REASON_UNSPECIFIED;
+  };
+  EXPECT_EQ(send(good(0)).result(), v1::ACK_RESULT_ACCEPTED);
+  const int before = viewer.count();
+
+  v1::SensorFrame f = good(1);
+  f.mutable_images(0)->set_jpeg("definitely not a jpeg");
+  v1::SensorFrameAck ack = send(f);
+  EXPECT_EQ(ack.result(), v1::ACK_RESULT_PARTIALLY_ACCEPTED);
+  EXPECT_EQ(reason_of(ack), v1::REJECT_REASON_UNDECODABLE_IMAGE);
+  EXPECT_EQ(ack.rejections(0).id(), "front");
+
+  f = good(2);
+  {
+    std::vector<std::uint8_t> small;
+    scene::JpegCodec codec;
+    ASSERT_TRUE(codec.Encode(cv::Mat(64, 64, CV_8UC3, cv::Scalar(1, 2, 3)), 80, &small).ok());
+    f.mutable_images(1)->set_jpeg(small.data(), small.size());
+  }
+  ack = send(f);
+  EXPECT_EQ(reason_of(ack), v1::REJECT_REASON_SIZE_MISMATCH);
+  EXPECT_NE(ack.rejections(0).message().find("64x64"), std::string::npos) << ack.rejections(0).message();
+
+  f = good(3);
+  f.mutable_images(2)->set_camera_id("roof");
+  EXPECT_EQ(reason_of(send(f)), v1::REJECT_REASON_UNKNOWN_CAMERA);
+
+  f = good(4);
+  (*f.mutable_joints()->mutable_positions())["boom_joint"] = std::nan("");
+  ack = send(f);
+  EXPECT_EQ(reason_of(ack), v1::REJECT_REASON_JOINT_NOT_FINITE);
+  EXPECT_EQ(ack.result(), v1::ACK_RESULT_PARTIALLY_ACCEPTED);  // the images still count
+
+  f = good(5);
+  (*f.mutable_joints()->mutable_positions())["arm_joint"] = 40.0;
+  EXPECT_EQ(reason_of(send(f)), v1::REJECT_REASON_JOINT_OUT_OF_LIMITS);
+
+  f = good(0);
+  f.mutable_joints()->mutable_positions()->erase("bucket_joint");
+  EXPECT_EQ(reason_of(send(f)), v1::REJECT_REASON_MISSING_JOINT);
+
+  f = good(1);
+  for (auto& im : *f.mutable_images()) im.set_capture_unix_us(now - 10'000'000);
+  f.mutable_joints()->set_capture_unix_us(now - 10'000'000);
+  ack = send(f);
+  EXPECT_EQ(ack.result(), v1::ACK_RESULT_REJECTED);
+  EXPECT_EQ(reason_of(ack), v1::REJECT_REASON_TIMESTAMP_BACKWARDS);
+
+  f = good(2);
+  f.mutable_images(3)->set_jpeg(std::string(2 << 20, 'x'));
+  EXPECT_EQ(reason_of(send(f)), v1::REJECT_REASON_OVERSIZE);
+
+  // Good frames keep flowing to the viewer.
+  for (int i = 0; i < 6; ++i) {
+    EXPECT_EQ(send(good(i)).result(), v1::ACK_RESULT_ACCEPTED);
+    std::this_thread::sleep_for(60ms);
+  }
+  EXPECT_TRUE(viewer.WaitFor(before + 3, 30s));
+
+  v1::Stats stats;
+  {
+    grpc::ClientContext sc;
+    ASSERT_TRUE(v1::OperatorView::NewStub(channel)->GetStats(&sc, v1::GetStatsRequest(), &stats).ok());
+  }
+  std::map<v1::RejectReason, std::uint64_t> counts;
+  for (const auto& rc : stats.rejections()) counts[rc.reason()] = rc.count();
+  for (auto reason : {v1::REJECT_REASON_UNDECODABLE_IMAGE, v1::REJECT_REASON_SIZE_MISMATCH, v1::REJECT_REASON_UNKNOWN_CAMERA,
+                      v1::REJECT_REASON_JOINT_NOT_FINITE, v1::REJECT_REASON_JOINT_OUT_OF_LIMITS,
+                      v1::REJECT_REASON_MISSING_JOINT, v1::REJECT_REASON_TIMESTAMP_BACKWARDS, v1::REJECT_REASON_OVERSIZE}) {
+    EXPECT_GE(counts[reason], 1u) << v1::RejectReason_Name(reason);
+  }
+  EXPECT_GE(stats.viewer_count(), 1u);
+
+  // A message above the transport limit ends the stream with RESOURCE_EXHAUSTED.
+  f = good(3);
+  f.mutable_images(0)->set_jpeg(std::string(9 << 20, 'y'));
+  stream->Write(f);
+  stream->WritesDone();
+  v1::SensorFrameAck drain;
+  while (stream->Read(&drain)) {
+  }
+  EXPECT_EQ(stream->Finish().error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+}
+
+// A viewer that never reads holds one frame in flight at most: the daemon's memory stays flat
+// while another viewer keeps its rate.
+TEST_F(DaemonTest, AViewerThatStopsReadingCostsNoMemory) {
+  StartReplay();
+  auto channel = Connect(daemon_->address());
+  Viewer live(channel, Preset(v1::VIEW_PRESET_REAR));
+  ASSERT_TRUE(live.WaitFor(2, 60s));
+
+  auto stub = v1::OperatorView::NewStub(Connect(daemon_->address()));
+  grpc::ClientContext stuck_context;
+  auto stuck = stub->StreamView(&stuck_context);
+  stuck->Write(Preset(v1::VIEW_PRESET_BIRDSEYE, 1280, 720));  // and never Read()
+  auto rss_mb = [] {
+    std::ifstream statm("/proc/self/statm");
+    long pages = 0, resident = 0;
+    statm >> pages >> resident;
+    return resident * 4096.0 / 1e6;
+  };
+  std::this_thread::sleep_for(1s);
+  const double rss0 = rss_mb();
+  const int live0 = live.count();
+  std::this_thread::sleep_for(4s);
+  const double rss1 = rss_mb();
+  const int live_frames = live.count() - live0;
+  // 4 s of a 15 Hz replay: the live viewer keeps getting states (at least a few per second on
+  // this machine), the stuck one grows nothing but gRPC's flow-control window.
+  EXPECT_GE(live_frames, 8);
+  EXPECT_LT(rss1 - rss0, 40.0) << rss0 << " MB -> " << rss1 << " MB";
+  stuck_context.TryCancel();
+  replayer_->Stop();
+}
+
+TEST(DaemonShutdownTest, EndsStreamsWithAStatusWithinTwoSeconds) {
+  SetLogQuiet(true);
+  DaemonOptions options;
+  options.listen = "127.0.0.1:0";
+  options.rig_path = kRig;
+  auto daemon = Daemon::Start(options);
+  ASSERT_TRUE(daemon.ok()) << daemon.status();
+  ReplayOptions replay;
+  replay.recording = MakeRecording();
+  replay.target = (*daemon)->address();
+  auto replayer = Replayer::Start(replay);
+  ASSERT_TRUE(replayer.ok());
+  Viewer viewer(Connect((*daemon)->address()), Preset(v1::VIEW_PRESET_LEFT));
+  ASSERT_TRUE(viewer.WaitFor(1, 60s));
+  const auto t0 = std::chrono::steady_clock::now();
+  (*daemon)->Shutdown();
+  for (int i = 0; i < 100 && !viewer.done(); ++i) std::this_thread::sleep_for(20ms);
+  EXPECT_TRUE(viewer.done());
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 2s);
+  EXPECT_EQ(viewer.status().error_code(), grpc::StatusCode::UNAVAILABLE) << viewer.status().error_message();
+  (*replayer)->Stop();
+}
+
+}  // namespace
+}  // namespace excaview::server
