@@ -339,10 +339,12 @@ absl::Status Daemon::RenderFrame(const PreparedState& state, const ResolvedView&
                                  scene::JpegCodec* codec, v1::Frame* frame) {
   const auto t0 = std::chrono::steady_clock::now();
   cv::Mat rgb;
-  renderer_->Render(*state.frame, view.camera, view.options, &rgb, cache);
+  // Live or not is a property of the machine's stream when the frame starts, not of how long
+  // the render takes: stale when no message has arrived for stale_after_s.
   const std::int64_t now = NowUnixUs();
   const std::int64_t stale_us = static_cast<std::int64_t>(options_.stale_after_s * 1e6);
-  const bool stale = !ingest_->connected() || now - state.sensors->received_unix_us > stale_us;
+  const bool stale = !ingest_->connected() || now - ingest_->Latest()->received_unix_us > stale_us;
+  renderer_->Render(*state.frame, view.camera, view.options, &rgb, cache);
   if (stale) DrawStaleMark(&rgb);
   const auto t1 = std::chrono::steady_clock::now();
   std::vector<std::uint8_t> bytes;
@@ -372,7 +374,8 @@ absl::Status Daemon::RenderFrame(const PreparedState& state, const ResolvedView&
       continue;
     }
     cs->set_capture_unix_us(state.camera_capture_unix_us[c]);
-    const bool fresh = !stale && now - state.sensors->cameras[c].received_unix_us <= stale_us;
+    // A camera that fell silent while the others kept sending.
+    const bool fresh = !stale && state.sensors->received_unix_us - state.sensors->cameras[c].received_unix_us <= stale_us;
     cs->set_state(fresh ? v1::CAMERA_STATE_FRESH : v1::CAMERA_STATE_STALE);
   }
   frame->set_stale(stale);

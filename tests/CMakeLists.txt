@@ -38,3 +38,8 @@ add_test(NAME SimCli.RecordBadInputAndSmallRecording
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/sim_record_cli_test.sh
                  $<TARGET_FILE:excaview-sim> ${EXCAVIEW_ASSETS_DIR})
 set_tests_properties(SimCli.RecordBadInputAndSmallRecording PROPERTIES LABELS cli TIMEOUT 120)
+
+add_test(NAME ServerCli.BadInputAndALiveDaemon
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/server_cli_test.sh
+                 $<TARGET_FILE:excaview-server> $<TARGET_FILE:excaview-view> $<TARGET_FILE:excaview-sim> ${EXCAVIEW_ASSETS_DIR})
+set_tests_properties(ServerCli.BadInputAndALiveDaemon PROPERTIES LABELS cli TIMEOUT 300)

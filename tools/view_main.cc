@@ -127,6 +127,10 @@ absl::Status Run(int argc, char** argv) {
   const std::string server = args->Get("server", "127.0.0.1:50051");
   grpc::ChannelArguments channel_args;
   channel_args.SetMaxReceiveMessageSize(-1);
+  // Retry a daemon that is still starting every second, not with gRPC's backoff of up to 2 min.
+  channel_args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 500);
+  channel_args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 500);
+  channel_args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 1000);
   auto channel = grpc::CreateCustomChannel(server, grpc::InsecureChannelCredentials(), channel_args);
   auto stub = v1::OperatorView::NewStub(channel);
   const auto deadline = std::chrono::system_clock::now() + std::chrono::duration_cast<std::chrono::system_clock::duration>(

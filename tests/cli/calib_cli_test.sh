@@ -5,17 +5,9 @@ set -uo pipefail
 calib="$1"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
-failures=0
 
-expect_error() {  # expected-substring, then the arguments
-  local needle="$1"; shift
-  local out rc
-  out="$("$calib" "$@" 2>&1)"; rc=$?
-  if [ "$rc" -ne 2 ] || ! grep -qF -- "$needle" <<<"$out"; then
-    echo "FAIL: excaview-calib $* -> rc=$rc, output: $out (wanted rc 2 and '$needle')"
-    failures=$((failures + 1))
-  fi
-}
+source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
+expect_error() { local needle="$1"; shift; expect_rc 2 "$needle" "$calib" "$@"; }
 
 # A camera at the world origin looking along +Z, P = K [I | t] with fx = fy = 800,
 # (cx, cy) = (640, 360), t = (0.3, -0.2, 1): 36 points on three depth layers.

@@ -7,17 +7,9 @@ sim="$2"
 assets="$3"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
-failures=0
 
-expect_error() {  # expected-substring, then the arguments
-  local needle="$1"; shift
-  local out rc
-  out="$("$render" "$@" 2>&1)"; rc=$?
-  if [ "$rc" -ne 2 ] || ! grep -qF -- "$needle" <<<"$out"; then
-    echo "FAIL: excaview-render $* -> rc=$rc, output: $out (wanted rc 2 and '$needle')"
-    failures=$((failures + 1))
-  fi
-}
+source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
+expect_error() { local needle="$1"; shift; expect_rc 2 "$needle" "$render" "$@"; }
 
 rig="$assets/sim_rig/rig_512.yaml"
 expect_error "unknown view preset 'sideways'" --sim --rig "$rig" --view sideways

@@ -6,18 +6,10 @@ sim="$1"
 assets="$2"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
-failures=0
 rig="$assets/sim_rig/rig_512.yaml"
 
-expect_error() {  # expected-substring, then the arguments after "record"
-  local needle="$1"; shift
-  local out rc
-  out="$("$sim" record "$@" 2>&1)"; rc=$?
-  if [ "$rc" -ne 2 ] || ! grep -qF -- "$needle" <<<"$out"; then
-    echo "FAIL: excaview-sim record $* -> rc=$rc, output: $out (wanted rc 2 and '$needle')"
-    failures=$((failures + 1))
-  fi
-}
+source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
+expect_error() { local needle="$1"; shift; expect_rc 2 "$needle" "$sim" record "$@"; }
 
 out="$tmp/x.exvrec"
 expect_error "-o FILE is required" --rig "$rig"

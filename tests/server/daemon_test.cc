@@ -303,9 +303,16 @@ TEST_F(DaemonTest, BadViewRequestsAreClearErrors) {
 }
 
 TEST_F(DaemonTest, EmptySnapshotRequestGetsTheDefaultView) {
+  // Earlier tests may have left a state behind: wait for ones from this replay.
+  const auto before = daemon_->pipeline().Latest();
+  const std::uint64_t seen = before ? before->sequence : 0;
   StartReplay();
   auto stub = v1::OperatorView::NewStub(Connect(daemon_->address()));
-  for (int i = 0; i < 300 && !daemon_->pipeline().Latest(); ++i) std::this_thread::sleep_for(20ms);
+  for (int i = 0; i < 1500; ++i) {
+    const auto now = daemon_->pipeline().Latest();
+    if (now && now->sequence > seen + 1) break;
+    std::this_thread::sleep_for(20ms);
+  }
   grpc::ClientContext context;
   v1::Frame f;
   const grpc::Status s = stub->Snapshot(&context, v1::ViewRequest(), &f);
@@ -315,7 +322,19 @@ TEST_F(DaemonTest, EmptySnapshotRequestGetsTheDefaultView) {
   EXPECT_EQ(f.view().projection(), v1::PROJECTION_ORTHOGRAPHIC);
   EXPECT_DOUBLE_EQ(f.view().metres_per_pixel(), 0.02);
   EXPECT_EQ(DecodeFrame(f).cols, 1280);
+  EXPECT_FALSE(f.stale());
+
+  // The machine falls silent: the last state is still served, flagged and visibly marked.
   replayer_->Stop();
+  std::this_thread::sleep_for(400ms);
+  grpc::ClientContext again;
+  v1::Frame old;
+  ASSERT_TRUE(stub->Snapshot(&again, v1::ViewRequest(), &old).ok());
+  EXPECT_TRUE(old.stale());
+  const cv::Mat marked = DecodeFrame(old);
+  const cv::Vec3b mark = marked.at<cv::Vec3b>(8, 8);  // RGB: the red STALE box
+  EXPECT_GT(mark[0], 150);
+  EXPECT_LT(mark[1], 80);
 }
 
 // The machine side: every kind of bad part is rejected with its reason in the ack and counted,
