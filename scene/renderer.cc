@@ -164,8 +164,10 @@ void MarkSphereTiles(const std::vector<BoundingSphere>& spheres, const VirtualCa
   }
 }
 
+}  // namespace
+
 // A packet of the 16 rays of one tile, in the upper frame; rays outside the view are invalid.
-struct TilePacket {
+struct Renderer::TilePacket {
   RTCRayHit16 rh;
   alignas(64) int valid[16];  // Embree requires the valid mask aligned like the packet
   Eigen::Vector3f origins[16], dirs[16];
@@ -192,8 +194,6 @@ struct TilePacket {
     }
   }
 };
-
-}  // namespace
 
 absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::shared_ptr<EmbreeDevice> device) {
   std::unique_ptr<Renderer> r(new Renderer());
@@ -370,6 +370,28 @@ void Renderer::ProjectTile(const int has_point[16], const Eigen::Vector3f points
   }
 }
 
+struct Renderer::DomeTile {
+  int has_point[16];
+  Eigen::Vector3f points[16];
+  unsigned prims[16];
+  float t[16];  // ray distance to the dome (infinity: no hit)
+  TileProjections proj;
+};
+
+void Renderer::TraceDomeTile(const VirtualCamera& view, const Eigen::Matrix3f& rot, const Eigen::Vector3f& trans, int x0,
+                             int y0, RTCIntersectContext* context, TilePacket* packet, DomeTile* out) const {
+  packet->Fill(view, rot, trans, x0, y0);
+  rtcInitIntersectContext(context);
+  rtcIntersect16(packet->valid, dome_scene_.get(), context, &packet->rh);
+  for (int i = 0; i < 16; ++i) {
+    out->has_point[i] = packet->rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
+    out->t[i] = packet->rh.ray.tfar[i];
+    out->prims[i] = packet->rh.hit.primID[i];
+    out->points[i] = packet->origins[i] + out->t[i] * packet->dirs[i];
+  }
+  ProjectTile(out->has_point, out->points, out->prims, &out->proj);
+}
+
 void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view,
                             const VirtualCamera& view, const RenderOptions& options, cv::Mat* rgb) const {
   const Eigen::Matrix3f rot = upper_from_view.linear().cast<float>();
@@ -423,24 +445,15 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
   tbb::parallel_for(tbb::blocked_range<int>(0, tiles_y, 2), [&](const tbb::blocked_range<int>& tile_rows) {
     RTCIntersectContext context;
     TilePacket packet;
-    TileProjections proj;
-    int has_point[16];
-    Eigen::Vector3f points[16];
-    unsigned prims[16];
-    float dome_t[16];
+    DomeTile dome;
     for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
-        packet.Fill(view, rot, trans, x0, y0);
-        rtcInitIntersectContext(&context);
-        rtcIntersect16(packet.valid, dome_scene_.get(), &context, &packet.rh);
-        for (int i = 0; i < 16; ++i) {
-          has_point[i] = packet.rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
-          dome_t[i] = packet.rh.ray.tfar[i];
-          prims[i] = packet.rh.hit.primID[i];
-          points[i] = packet.origins[i] + dome_t[i] * packet.dirs[i];
-        }
-        ProjectTile(has_point, points, prims, &proj);
+        TraceDomeTile(view, rot, trans, x0, y0, &context, &packet, &dome);
+        const TileProjections& proj = dome.proj;
+        const int* has_point = dome.has_point;
+        const unsigned* prims = dome.prims;
+        const float* dome_t = dome.t;
 
         // The two allowed cameras with the smallest incidence angles (Eq. 4-6).
         auto shade_dome = [&](int i, std::uint8_t* out) {
@@ -632,24 +645,15 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
   tbb::parallel_for(tbb::blocked_range<int>(0, tiles_y, 1), [&](const tbb::blocked_range<int>& tile_rows) {
     RTCIntersectContext context;
     TilePacket packet;
-    TileProjections proj;
-    int has_point[16];
-    Eigen::Vector3f points[16];
-    unsigned prims[16];
-    float dome_t[16];
+    DomeTile dome;
     for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
-        packet.Fill(view, rot, trans, x0, y0);
-        rtcInitIntersectContext(&context);
-        rtcIntersect16(packet.valid, dome_scene_.get(), &context, &packet.rh);
-        for (int i = 0; i < 16; ++i) {
-          has_point[i] = packet.rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
-          dome_t[i] = packet.rh.ray.tfar[i];
-          prims[i] = packet.rh.hit.primID[i];
-          points[i] = packet.origins[i] + dome_t[i] * packet.dirs[i];
-        }
-        ProjectTile(has_point, points, prims, &proj);
+        TraceDomeTile(view, rot, trans, x0, y0, &context, &packet, &dome);
+        const TileProjections& proj = dome.proj;
+        const int* has_point = dome.has_point;
+        const unsigned* prims = dome.prims;
+        const float* dome_t = dome.t;
         for (int i = 0; i < 16; ++i) {
           if (!packet.valid[i] || !has_point[i]) continue;
           const size_t pixel = static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile;

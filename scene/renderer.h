@@ -126,6 +126,11 @@ class Renderer {
   void RenderCached(const FrameState& frame, const RenderOptions& options, ViewCache* cache, cv::Mat* rgb) const;
   void BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const;
   struct TileProjections;
+  struct TilePacket;
+  struct DomeTile;
+  // Traces one tile's 16 rays against the dome (`packet` keeps them) and projects the hits.
+  void TraceDomeTile(const VirtualCamera& view, const Eigen::Matrix3f& rot, const Eigen::Vector3f& trans, int x0, int y0,
+                     RTCIntersectContext* context, TilePacket* packet, DomeTile* out) const;
   // Projects the dome points of one 4 x 4 tile into every camera that images them and picks
   // each projection's mip level from its neighbours in the tile.
   void ProjectTile(const int has_point[16], const Eigen::Vector3f points[16], const unsigned prims[16],
