@@ -450,19 +450,15 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
         TraceDomeTile(view, rot, trans, x0, y0, &context, &packet, &dome);
-        const TileProjections& proj = dome.proj;
-        const int* has_point = dome.has_point;
-        const unsigned* prims = dome.prims;
-        const float* dome_t = dome.t;
 
         // The two allowed cameras with the smallest incidence angles (Eq. 4-6).
         auto shade_dome = [&](int i, std::uint8_t* out) {
           Pick picks[2];
           int n = 0;
-          if (has_point[i]) {
-            const CameraMask allowed = tri_mask[prims[i]];
-            for (int k = 0; k < proj.count[i] && n < 2; ++k) {
-              const TileProjections::Projection& p = proj.p[i][k];
+          if (dome.has_point[i]) {
+            const CameraMask allowed = tri_mask[dome.prims[i]];
+            for (int k = 0; k < dome.proj.count[i] && n < 2; ++k) {
+              const TileProjections::Projection& p = dome.proj.p[i][k];
               if (!(allowed & (1u << p.camera))) continue;
               picks[n++] = {p.camera, static_cast<int>(std::lround(p.u * 16.0f)), static_cast<int>(std::lround(p.v * 16.0f)),
                             p.incidence, p.level};
@@ -474,7 +470,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
         const bool machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
         if (machine_tile) {
           // Only machine hits in front of the dome count.
-          packet.Fill(view, rot, trans, x0, y0, dome_t);
+          packet.Fill(view, rot, trans, x0, y0, dome.t);
           rtcInitIntersectContext(&context);
           rtcIntersect16(packet.valid, frame.machine_scene.get(), &context, &packet.rh);
         }
@@ -650,18 +646,14 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
         TraceDomeTile(view, rot, trans, x0, y0, &context, &packet, &dome);
-        const TileProjections& proj = dome.proj;
-        const int* has_point = dome.has_point;
-        const unsigned* prims = dome.prims;
-        const float* dome_t = dome.t;
         for (int i = 0; i < 16; ++i) {
-          if (!packet.valid[i] || !has_point[i]) continue;
+          if (!packet.valid[i] || !dome.has_point[i]) continue;
           const size_t pixel = static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile;
           ViewCache::DomePixel& out = cache->dome[pixel];
-          out.triangle = prims[i];
-          cache->body_depth[pixel] = dome_t[i];
-          for (int k = 0; k < std::min(proj.count[i], ViewCache::kMaxCandidates); ++k) {
-            const TileProjections::Projection& p = proj.p[i][k];
+          out.triangle = dome.prims[i];
+          cache->body_depth[pixel] = dome.t[i];
+          for (int k = 0; k < std::min(dome.proj.count[i], ViewCache::kMaxCandidates); ++k) {
+            const TileProjections::Projection& p = dome.proj.p[i][k];
             out.cameras = static_cast<std::uint16_t>((out.cameras & ~(0xF << (4 * k))) | (p.camera << (4 * k)));
             out.levels = static_cast<std::uint8_t>(out.levels | (p.level << (2 * k)));
             out.incidence[k] = static_cast<std::uint16_t>(p.incidence);
@@ -670,7 +662,7 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
           }
         }
         // The body fixed in the upper frame does not move in this view: shade it once.
-        packet.Fill(view, rot, trans, x0, y0, dome_t);
+        packet.Fill(view, rot, trans, x0, y0, dome.t);
         rtcInitIntersectContext(&context);
         rtcIntersect16(packet.valid, body_scene_.get(), &context, &packet.rh);
         const RTCHit16& hit = packet.rh.hit;
