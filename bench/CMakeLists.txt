@@ -1,5 +1,20 @@
-# Micro-benchmarks (Google Benchmark). Not part of the test suite: run them by hand, e.g.
-#   build/bench/excaview_bench --benchmark_counters_tabular=true
-add_executable(excaview_bench core_bench.cc)
-target_link_libraries(excaview_bench PRIVATE excaview_sim benchmark::benchmark excaview_warnings)
-target_compile_definitions(excaview_bench PRIVATE EXCAVIEW_ASSETS_DIR="${PROJECT_SOURCE_DIR}/assets")
+# bench/: how fast excaview is. Not part of the test suite (CI runs only a smoke run of the
+# harness): run them by hand.
+#  - excaview-microbench (Google Benchmark): each stage on one simulated frame, e.g.
+#      build/bench/excaview-microbench --benchmark_counters_tabular=true
+#  - excaview-bench: a daemon under load from N moving viewers over gRPC (docs/PERFORMANCE.md).
+add_executable(excaview-microbench core_bench.cc)
+target_link_libraries(excaview-microbench PRIVATE excaview_sim benchmark::benchmark excaview_warnings)
+target_compile_definitions(excaview-microbench PRIVATE EXCAVIEW_ASSETS_DIR="${PROJECT_SOURCE_DIR}/assets")
+
+add_executable(excaview-bench harness_main.cc)
+target_link_libraries(excaview-bench PRIVATE excaview_proto excaview_cli_args absl::strings absl::str_format
+                      excaview_warnings)
+
+# The harness's smoke run (a few seconds at 320 x 180): CI checks that it works, not how fast.
+if(EXCAVIEW_BUILD_TESTS)
+  add_test(NAME BenchCli.SmokeRunWritesItsJson
+           COMMAND bash ${PROJECT_SOURCE_DIR}/tests/cli/bench_cli_test.sh $<TARGET_FILE:excaview-bench>
+                   $<TARGET_FILE:excaview-server> $<TARGET_FILE:excaview-sim> ${PROJECT_SOURCE_DIR}/assets)
+  set_tests_properties(BenchCli.SmokeRunWritesItsJson PROPERTIES LABELS cli TIMEOUT 180)
+endif()
