@@ -18,3 +18,9 @@ if(EXCAVIEW_BUILD_TESTS)
                    $<TARGET_FILE:excaview-server> $<TARGET_FILE:excaview-sim> ${PROJECT_SOURCE_DIR}/assets)
   set_tests_properties(BenchCli.SmokeRunWritesItsJson PROPERTIES LABELS cli TIMEOUT 180)
 endif()
+
+# The RGB-D depth frame -> mesh -> Embree update, refit against rebuild (docs/RGBD.md):
+#   build/bench/excaview-depth-mesh-bench --benchmark_counters_tabular=true
+add_executable(excaview-depth-mesh-bench depth_mesh_bench.cc)
+target_link_libraries(excaview-depth-mesh-bench PRIVATE excaview_sim benchmark::benchmark excaview_warnings)
+target_compile_definitions(excaview-depth-mesh-bench PRIVATE EXCAVIEW_ASSETS_DIR="${PROJECT_SOURCE_DIR}/assets")

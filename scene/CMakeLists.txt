@@ -1,4 +1,4 @@
-# scene: machine model, dome, Embree scenes, occlusion pass and the renderer.
+# scene: machine model, dome, Embree scenes, occlusion pass, RGB-D depth mesh and the renderer.
 add_library(excaview_scene
   mesh.cc
   urdf.cc
@@ -12,6 +12,9 @@ add_library(excaview_scene
   image_io.cc
   virtual_camera.cc
   renderer.cc
+  rgbd_sensor.cc
+  depth_mesh.cc
+  rgbd_updater.cc
 )
 target_include_directories(excaview_scene PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(excaview_scene

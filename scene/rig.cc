@@ -84,6 +84,23 @@ absl::StatusOr<Eigen::Isometry3d> ParsePose(const fs::path& file, const YAML::No
   return calib::IsometryFromXyzRpy(*xyz, *rpy * (M_PI / 180.0));
 }
 
+// `pinhole: {fx, fy, cx, cy, width, height}` inside `node` (project pixel convention).
+absl::StatusOr<calib::PinholeModel> ParsePinhole(const fs::path& file, const YAML::Node& node, const std::string& section) {
+  const YAML::Node p = node["pinhole"];
+  if (!p || !p.IsMap()) return absl::InvalidArgumentError(absl::StrCat(Where(file, node), ": ", section, ": pinhole camera needs 'pinhole: {fx, fy, cx, cy, width, height}'"));
+  if (auto s = Unknown(file, p, {"fx", "fy", "cx", "cy", "width", "height"}, section + ".pinhole"); !s.ok()) return s;
+  calib::PinholeModel m;
+  auto fx = Get<double>(file, p, "fx", section); if (!fx.ok()) return fx.status();
+  auto fy = Get<double>(file, p, "fy", section); if (!fy.ok()) return fy.status();
+  auto cx = Get<double>(file, p, "cx", section); if (!cx.ok()) return cx.status();
+  auto cy = Get<double>(file, p, "cy", section); if (!cy.ok()) return cy.status();
+  auto w = Get<int>(file, p, "width", section); if (!w.ok()) return w.status();
+  auto h = Get<int>(file, p, "height", section); if (!h.ok()) return h.status();
+  m.fx = *fx; m.fy = *fy; m.cx = *cx; m.cy = *cy; m.width = *w; m.height = *h;
+  if (!(m.fx > 0 && m.fy > 0 && m.width > 0 && m.height > 0)) return absl::InvalidArgumentError(absl::StrCat(Where(file, p), ": pinhole needs positive fx, fy, width, height"));
+  return m;
+}
+
 absl::StatusOr<RigCamera> ParseCamera(const fs::path& file, const YAML::Node& node, size_t index) {
   const std::string section = absl::StrCat("cameras[", index, "]");
   if (!node.IsMap()) return absl::InvalidArgumentError(absl::StrCat(Where(file, node), ": ", section, " must be a map"));
@@ -116,18 +133,9 @@ absl::StatusOr<RigCamera> ParseCamera(const fs::path& file, const YAML::Node& no
       cam.model = *m;
     }
   } else if (cam.model_kind == "pinhole") {
-    const YAML::Node p = node["pinhole"];
-    if (!p || !p.IsMap()) return absl::InvalidArgumentError(absl::StrCat(Where(file, node), ": ", section, ": pinhole camera needs 'pinhole: {fx, fy, cx, cy, width, height}'"));
-    calib::PinholeModel m;
-    auto fx = Get<double>(file, p, "fx", section); if (!fx.ok()) return fx.status();
-    auto fy = Get<double>(file, p, "fy", section); if (!fy.ok()) return fy.status();
-    auto cx = Get<double>(file, p, "cx", section); if (!cx.ok()) return cx.status();
-    auto cy = Get<double>(file, p, "cy", section); if (!cy.ok()) return cy.status();
-    auto w = Get<int>(file, p, "width", section); if (!w.ok()) return w.status();
-    auto h = Get<int>(file, p, "height", section); if (!h.ok()) return h.status();
-    m.fx = *fx; m.fy = *fy; m.cx = *cx; m.cy = *cy; m.width = *w; m.height = *h;
-    if (!(m.fx > 0 && m.fy > 0 && m.width > 0 && m.height > 0)) return absl::InvalidArgumentError(absl::StrCat(Where(file, p), ": pinhole needs positive fx, fy, width, height"));
-    cam.model = m;
+    auto m = ParsePinhole(file, node, section);
+    if (!m.ok()) return m.status();
+    cam.model = *m;
   } else {
     return absl::InvalidArgumentError(absl::StrCat(Where(file, node["model"]), ": unknown camera model '", cam.model_kind, "' (ocam, opencv_fisheye or pinhole)"));
   }
@@ -136,6 +144,46 @@ absl::StatusOr<RigCamera> ParseCamera(const fs::path& file, const YAML::Node& no
   if (!pose.ok()) return pose.status();
   cam.upper_from_cam = *pose;
   return cam;
+}
+
+// The optional `rgbd` section: the depth sensor on the arm (docs/RIG.md).
+absl::StatusOr<RgbdSensor> ParseRgbd(const fs::path& file, const YAML::Node& node) {
+  const std::string section = "rgbd";
+  if (!node.IsMap()) return absl::InvalidArgumentError(absl::StrCat(Where(file, node), ": rgbd must be a map"));
+  if (auto s = Unknown(file, node, {"id", "link", "arm_from_sensor", "pinhole", "rate_hz", "depth_range_m", "mesh"}, section); !s.ok()) return s;
+  RgbdSensor sensor;
+  if (auto s = GetOptional(file, node, "id", section, &sensor.id); !s.ok()) return s;
+  if (auto s = GetOptional(file, node, "link", section, &sensor.link); !s.ok()) return s;
+  if (!node["arm_from_sensor"]) return absl::InvalidArgumentError(absl::StrCat(Where(file, node), ": rgbd has no arm_from_sensor"));
+  auto pose = ParsePose(file, node["arm_from_sensor"], "rgbd.arm_from_sensor");
+  if (!pose.ok()) return pose.status();
+  sensor.link_from_sensor = *pose;
+  auto intrinsics = ParsePinhole(file, node, section);
+  if (!intrinsics.ok()) return intrinsics.status();
+  sensor.intrinsics = *intrinsics;
+  if (auto s = GetOptional(file, node, "rate_hz", section, &sensor.rate_hz); !s.ok()) return s;
+  if (node["depth_range_m"]) {
+    auto range = Get<std::vector<double>>(file, node, "depth_range_m", section);
+    if (!range.ok()) return range.status();
+    if (range->size() != 2) return absl::InvalidArgumentError(absl::StrCat(Where(file, node["depth_range_m"]), ": 'depth_range_m' needs 2 numbers [min, max], got ", range->size()));
+    sensor.min_depth_m = (*range)[0];
+    sensor.max_depth_m = (*range)[1];
+  }
+  if (const YAML::Node mesh = node["mesh"]) {
+    if (!mesh.IsMap()) return absl::InvalidArgumentError(absl::StrCat(Where(file, mesh), ": rgbd.mesh must be a map"));
+    if (auto s = Unknown(file, mesh, {"step", "jump_abs_m", "jump_rel_per_px", "max_joint_skew_ms", "keep_ms"}, "rgbd.mesh"); !s.ok()) return s;
+    DepthMeshOptions& m = sensor.mesh;
+    if (auto s = GetOptional(file, mesh, "step", "rgbd.mesh", &m.step); !s.ok()) return s;
+    if (auto s = GetOptional(file, mesh, "jump_abs_m", "rgbd.mesh", &m.jump_abs_m); !s.ok()) return s;
+    if (auto s = GetOptional(file, mesh, "jump_rel_per_px", "rgbd.mesh", &m.jump_rel_per_px); !s.ok()) return s;
+    double skew_ms = m.max_joint_skew_s * 1e3, keep_ms = m.keep_s * 1e3;
+    if (auto s = GetOptional(file, mesh, "max_joint_skew_ms", "rgbd.mesh", &skew_ms); !s.ok()) return s;
+    if (auto s = GetOptional(file, mesh, "keep_ms", "rgbd.mesh", &keep_ms); !s.ok()) return s;
+    m.max_joint_skew_s = skew_ms * 1e-3;
+    m.keep_s = keep_ms * 1e-3;
+  }
+  if (auto s = ValidateRgbdSensor(sensor); !s.ok()) return absl::InvalidArgumentError(absl::StrCat(Where(file, node), ": ", s.message()));
+  return sensor;
 }
 
 }  // namespace
@@ -155,7 +203,7 @@ absl::StatusOr<Rig> ReadRig(const fs::path& path) {
     return absl::InvalidArgumentError(absl::StrCat(path.string(), ":", e.mark.line + 1, ": ", e.msg));
   }
   if (!root.IsMap()) return absl::InvalidArgumentError(absl::StrCat(path.string(), ": a rig file is a YAML map"));
-  if (auto s = Unknown(path, root, {"machine", "dome", "blend", "cameras"}, "rig"); !s.ok()) return s;
+  if (auto s = Unknown(path, root, {"machine", "dome", "blend", "cameras", "rgbd"}, "rig"); !s.ok()) return s;
 
   Rig rig;
   rig.path = fs::absolute(path).lexically_normal();
@@ -204,6 +252,11 @@ absl::StatusOr<Rig> ReadRig(const fs::path& path) {
     if (rig.FindCamera(cam->id) >= 0)
       return absl::InvalidArgumentError(absl::StrCat(Where(path, cameras[i]), ": duplicate camera id '", cam->id, "'"));
     rig.cameras.push_back(std::move(*cam));
+  }
+  if (const YAML::Node rgbd = root["rgbd"]) {
+    auto sensor = ParseRgbd(rig.path, rgbd);
+    if (!sensor.ok()) return sensor.status();
+    rig.rgbd = std::move(*sensor);
   }
   return rig;
 }
@@ -260,7 +313,36 @@ absl::Status WriteRig(const Rig& rig, const fs::path& path) {
         << YAML::EndMap;
     out << YAML::EndMap;
   }
-  out << YAML::EndSeq << YAML::EndMap;
+  out << YAML::EndSeq;
+  if (rig.rgbd) {
+    const RgbdSensor& r = *rig.rgbd;
+    const calib::PinholeModel& p = r.intrinsics;
+    const Eigen::Vector3d xyz = r.link_from_sensor.translation();
+    const Eigen::Vector3d rpy = calib::RpyFromRotation(r.link_from_sensor.linear()) * (180.0 / M_PI);
+    out << YAML::Key << "rgbd" << YAML::Value << YAML::BeginMap;
+    out << YAML::Key << "id" << YAML::Value << r.id;
+    out << YAML::Key << "link" << YAML::Value << r.link;
+    out << YAML::Key << "arm_from_sensor" << YAML::Value << YAML::Flow << YAML::BeginMap
+        << YAML::Key << "xyz" << YAML::Value << YAML::BeginSeq << Num(xyz.x()) << Num(xyz.y()) << Num(xyz.z()) << YAML::EndSeq
+        << YAML::Key << "rpy_deg" << YAML::Value << YAML::BeginSeq << Num(rpy.x()) << Num(rpy.y()) << Num(rpy.z()) << YAML::EndSeq
+        << YAML::EndMap;
+    out << YAML::Key << "pinhole" << YAML::Value << YAML::Flow << YAML::BeginMap
+        << YAML::Key << "fx" << YAML::Value << Num(p.fx) << YAML::Key << "fy" << YAML::Value << Num(p.fy)
+        << YAML::Key << "cx" << YAML::Value << Num(p.cx) << YAML::Key << "cy" << YAML::Value << Num(p.cy)
+        << YAML::Key << "width" << YAML::Value << p.width << YAML::Key << "height" << YAML::Value << p.height
+        << YAML::EndMap;
+    out << YAML::Key << "rate_hz" << YAML::Value << Num(r.rate_hz);
+    out << YAML::Key << "depth_range_m" << YAML::Value << YAML::Flow << YAML::BeginSeq << Num(r.min_depth_m)
+        << Num(r.max_depth_m) << YAML::EndSeq;
+    out << YAML::Key << "mesh" << YAML::Value << YAML::Flow << YAML::BeginMap
+        << YAML::Key << "step" << YAML::Value << r.mesh.step
+        << YAML::Key << "jump_abs_m" << YAML::Value << Num(r.mesh.jump_abs_m)
+        << YAML::Key << "jump_rel_per_px" << YAML::Value << Num(r.mesh.jump_rel_per_px)
+        << YAML::Key << "max_joint_skew_ms" << YAML::Value << Num(r.mesh.max_joint_skew_s * 1e3)
+        << YAML::Key << "keep_ms" << YAML::Value << Num(r.mesh.keep_s * 1e3) << YAML::EndMap;
+    out << YAML::EndMap;
+  }
+  out << YAML::EndMap;
   std::ofstream f(path);
   if (!f) return absl::PermissionDeniedError(absl::StrCat("cannot write rig file ", path.string()));
   f << "# excaview rig file: see docs/RIG.md\n" << out.c_str() << "\n";

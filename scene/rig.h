@@ -13,12 +13,20 @@
 //       model: ocam                  # ocam (calib_results.txt) | opencv_fisheye (YAML) | pinhole
 //       file: cameras/front.txt
 //       upper_from_cam: {xyz: [1.7, 0.9, 2.9], rpy_deg: [-135, 0, -90]}
+//   rgbd:                            # optional: the RGB-D sensor on the arm
+//     link: arm_link
+//     arm_from_sensor: {xyz: [1.0, 0.45, 0.7], rpy_deg: [-25, -17, -90]}
+//     pinhole: {fx: 457, fy: 457, cx: 320, cy: 240, width: 640, height: 480}
+//     rate_hz: 15
+//     depth_range_m: [0.3, 10]
+//     mesh: {step: 2, jump_abs_m: 0.05, jump_rel_per_px: 0.01, max_joint_skew_ms: 40, keep_ms: 1000}
 //
 // The camera frame is x right, y down, z forward; `upper_from_cam` places it in the upper frame
 // (roll, pitch, yaw applied as R = Rz(yaw) Ry(pitch) Rx(roll), as URDF does).
 #pragma once
 
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -28,6 +36,7 @@
 #include "calib/camera_model.h"
 #include "scene/dome.h"
 #include "scene/machine_model.h"
+#include "scene/rgbd_sensor.h"
 
 namespace excaview::scene {
 
@@ -51,13 +60,17 @@ struct Rig {
   DomeOptions dome;
   BlendOptions blend;
   std::vector<RigCamera> cameras;
+  // The depth sensor on the arm, if the rig has one (section `rgbd`, docs/RIG.md).
+  std::optional<RgbdSensor> rgbd;
 
   // Index of the camera with this id, or -1.
   int FindCamera(const std::string& id) const;
 };
 
 // Reads and validates a rig file: unknown keys, missing fields, duplicate camera ids, more than
-// kMaxCameras cameras, unreadable model files are errors naming the file and line.
+// kMaxCameras cameras, unreadable model files, an RGB-D sensor that fails ValidateRgbdSensor are
+// errors naming the file and line. (Whether the sensor's link exists is checked against the
+// machine, when the depth pipeline is made.)
 absl::StatusOr<Rig> ReadRig(const std::filesystem::path& path);
 // Writes a rig file that ReadRig reads back (model files are referenced, not rewritten).
 absl::Status WriteRig(const Rig& rig, const std::filesystem::path& path);

@@ -4,6 +4,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "calib/calib_io.h"
+#include "calib/rigid.h"
 #include "scene/virtual_camera.h"
 
 namespace excaview::sim {
@@ -17,6 +18,23 @@ const std::vector<SimCameraSpec>& SimCameraSpecs() {
       {"right", {-0.50, -1.60, 3.45}, -90.0, 45.0},
   };
   return specs;
+}
+
+scene::RgbdSensor SimRgbdSensor() {
+  scene::RgbdSensor sensor;
+  sensor.id = "arm";
+  sensor.link = "arm_link";
+  // On the left side of the stick (arm_link y = +0.45, clear of its 0.26 m half width), a third
+  // of the way down, looking along the stick towards the bucket, tilted forward and out: while
+  // digging it sees the pit from about 3 m, with the bucket in the lower right of the image.
+  // (About LookAt from (1.0, 0.45, 0.7) along (0.5, 0.3, 1.0), image up = -x, rounded.)
+  sensor.link_from_sensor = calib::IsometryFromXyzRpy(Eigen::Vector3d(1.0, 0.45, 0.7),
+                                                      Eigen::Vector3d(-25.0, -17.0, -90.0) * (M_PI / 180.0));
+  sensor.intrinsics = {457.0, 457.0, 320.0, 240.0, 640, 480};
+  sensor.rate_hz = 15.0;
+  sensor.min_depth_m = 0.3;
+  sensor.max_depth_m = 10.0;
+  return sensor;
 }
 
 scene::Rig MakeSimulatedRig(const std::filesystem::path& assets_dir, int resolution) {
@@ -34,6 +52,7 @@ scene::Rig MakeSimulatedRig(const std::filesystem::path& assets_dir, int resolut
     cam.upper_from_cam = scene::LookAt(spec.eye, spec.eye + dir);
     rig.cameras.push_back(std::move(cam));
   }
+  rig.rgbd = SimRgbdSensor();
   return rig;
 }
 

@@ -98,13 +98,14 @@ absl::StatusOr<Simulator::PosedScene> Simulator::Pose(const scene::JointAngles& 
 }
 
 Eigen::Vector3f Simulator::Trace(const PosedScene& posed, const Eigen::Vector3f& origin, const Eigen::Vector3f& dir,
-                                 float spread_rad, float ortho_footprint_m, TruthLabel* label) const {
+                                 float spread_rad, float ortho_footprint_m, TruthLabel* label, Hit* hit) const {
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   RTCRayHit rh = scene::MakeRayHit(origin, dir);
   rtcIntersect1(posed.scene.get(), &context, &rh);
   if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) {
     *label = TruthLabel::kNothing;
+    if (hit) hit->distance = std::numeric_limits<float>::infinity();
     // A plain sky gradient: the dome shows it wherever cameras see above the walls.
     return Eigen::Vector3f(150.0f, 185.0f, 225.0f) * (0.8f + 0.2f * std::max(0.0f, dir.z()));
   }
@@ -113,6 +114,7 @@ Eigen::Vector3f Simulator::Trace(const PosedScene& posed, const Eigen::Vector3f&
   const int link = posed.instance_link[rh.hit.instID[0]];
   if (link >= 0) n = (posed.base_from_links[link].linear().cast<float>() * n).normalized();
   if (n.dot(dir) > 0) n = -n;  // light the side the ray sees
+  if (hit) *hit = {rh.ray.tfar, n};
   const float cos_incidence = std::max(std::abs(n.dot(dir)), 0.15f);
   const float footprint = (spread_rad > 0.0f ? rh.ray.tfar * spread_rad : ortho_footprint_m) / cos_incidence;
   if (link < 0) {
@@ -163,6 +165,81 @@ absl::StatusOr<cv::Mat> Simulator::RenderCamera(int camera, const scene::JointAn
     });
   });
   return image;
+}
+
+namespace {
+
+// A counter-based generator: one 64-bit mix per draw, so every pixel's noise is independent of
+// the order in which threads render the pixels.
+std::uint64_t SplitMix64(std::uint64_t x) {
+  x += 0x9e3779b97f4a7c15ull;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
+  return x ^ (x >> 31);
+}
+
+// A standard normal draw for `key` (Box-Muller on two 32-bit uniforms).
+double GaussianFor(std::uint64_t key) {
+  const std::uint64_t bits = SplitMix64(key);
+  const double u1 = ((bits >> 32) + 0.5) / 4294967296.0;
+  const double u2 = ((bits & 0xffffffffull) + 0.5) / 4294967296.0;
+  return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
+}
+
+}  // namespace
+
+absl::StatusOr<scene::RgbdFrame> Simulator::RenderRgbd(const scene::RgbdSensor& sensor,
+                                                       const scene::JointAngles& angles, const DepthNoiseModel& noise,
+                                                       std::int64_t capture_us, cv::Mat* labels) const {
+  if (auto s = scene::ValidateRgbdSensor(sensor); !s.ok()) return s;
+  auto posed = Pose(angles, MachineVisibility::kVisible);
+  if (!posed.ok()) return posed.status();
+  auto valid = machine_->Validate(angles);
+  if (!valid.ok()) return valid.status();
+  auto upper_from_sensor = scene::UpperFromSensor(*machine_, sensor, *valid);
+  if (!upper_from_sensor.ok()) return upper_from_sensor.status();
+  const Eigen::Isometry3d base_from_sensor = scene::MachineModel::BaseFromUpper(posed->swing) * *upper_from_sensor;
+  const Eigen::Matrix3f rot = base_from_sensor.linear().cast<float>();
+  const Eigen::Vector3f origin = base_from_sensor.translation().cast<float>();
+  const Eigen::Vector3f axis = rot.col(2);
+  const calib::PinholeModel& k = sensor.intrinsics;
+  const float spread = static_cast<float>(1.0 / std::max(k.fx, k.fy));
+  const double cos_max_incidence = std::cos(noise.max_incidence_deg * M_PI / 180.0);
+  const std::uint64_t frame_key = SplitMix64(noise.seed ^ SplitMix64(static_cast<std::uint64_t>(capture_us)));
+
+  scene::RgbdFrame frame;
+  frame.capture_us = capture_us;
+  frame.depth_mm.create(k.height, k.width, CV_16UC1);
+  frame.rgb.create(k.height, k.width, CV_8UC3);
+  if (labels) labels->create(k.height, k.width, CV_8U);
+  tbb::parallel_for(tbb::blocked_range<int>(0, k.height, 8), [&](const tbb::blocked_range<int>& rows) {
+    for (int y = rows.begin(); y != rows.end(); ++y) {
+      std::uint16_t* depth_row = frame.depth_mm.ptr<std::uint16_t>(y);
+      std::uint8_t* rgb_row = frame.rgb.ptr<std::uint8_t>(y);
+      for (int x = 0; x < k.width; ++x) {
+        const Eigen::Vector3f dir = rot * k.CamFromImg(Eigen::Vector2d(x + 0.5, y + 0.5)).cast<float>();
+        TruthLabel label;
+        Hit hit;
+        const Eigen::Vector3f color = Trace(*posed, origin, dir, spread, 0.0f, &label, &hit);
+        scene::StoreRgb(color, rgb_row + 3 * x);
+        if (labels) labels->at<std::uint8_t>(y, x) = static_cast<std::uint8_t>(label);
+        // Depth is along the optical axis, not along the ray.
+        const double z = static_cast<double>(hit.distance) * dir.dot(axis);
+        std::uint16_t mm = 0;
+        const bool steep = noise.incidence_dropout && -hit.normal_in_base.dot(dir) < cos_max_incidence;
+        if (std::isfinite(z) && z <= noise.max_range_m && !steep) {
+          double measured = z;
+          if (noise.depth_noise) {
+            const std::uint64_t key = frame_key ^ (static_cast<std::uint64_t>(y) << 32 | static_cast<std::uint32_t>(x));
+            measured += noise.sigma_k_per_m * z * z * GaussianFor(key);
+          }
+          mm = static_cast<std::uint16_t>(std::clamp(std::lround(measured / scene::kDepthUnitM), 1l, 65535l));
+        }
+        depth_row[x] = mm;
+      }
+    }
+  });
+  return frame;
 }
 
 absl::StatusOr<std::vector<cv::Mat>> Simulator::RenderCameras(const scene::JointAngles& angles,

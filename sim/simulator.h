@@ -14,6 +14,7 @@
 #include "absl/status/statusor.h"
 #include "scene/machine_model.h"
 #include "scene/machine_scene.h"
+#include "scene/rgbd_sensor.h"
 #include "scene/rig.h"
 #include "scene/virtual_camera.h"
 #include "sim/site.h"
@@ -44,6 +45,32 @@ struct DiggingCycle {
   static scene::JointAngles At(double t_s);
 };
 
+// How the simulated RGB-D sensor errs. Deterministic: the noise of a pixel depends only on
+// `seed`, the frame's capture time and the pixel, so a frame renders the same on any thread
+// count and every run.
+struct DepthNoiseModel {
+  // Gaussian depth noise with sigma = sigma_k_per_m * z^2 (z the true depth in metres): the
+  // quadratic growth of triangulating (structured light, stereo) sensors; 0.0015 gives 1.4 cm
+  // at 3 m and 15 cm at 10 m.
+  bool depth_noise = true;
+  double sigma_k_per_m = 0.0015;
+  // No return where the ray meets the surface more obliquely than this (angle between the ray
+  // and the surface normal): too little light comes back.
+  bool incidence_dropout = true;
+  double max_incidence_deg = 80.0;
+  // No return farther than this (depth along the optical axis), noise or not.
+  double max_range_m = 10.0;
+  std::uint64_t seed = 1;
+
+  // True depths (only quantised to millimetres and cut at max_range_m): no noise, no dropouts.
+  static DepthNoiseModel Exact() {
+    DepthNoiseModel m;
+    m.depth_noise = false;
+    m.incidence_dropout = false;
+    return m;
+  }
+};
+
 class Simulator {
  public:
   static absl::StatusOr<std::unique_ptr<Simulator>> Create(const scene::Rig& rig,
@@ -66,6 +93,15 @@ class Simulator {
   absl::StatusOr<cv::Mat> RenderTruth(const scene::VirtualCamera& view, const scene::JointAngles& angles,
                                       bool with_machine, cv::Mat* labels = nullptr) const;
 
+  // One frame of the RGB-D sensor at its pose from forward kinematics (`angles`), machine
+  // visible (the sensor sees the bucket), depth in millimetres along the optical axis with the
+  // noise model applied, colour as the fisheye cameras see the same surfaces. `labels`
+  // (optional) receives a CV_8U TruthLabel per pixel. Errors: the sensor fails
+  // ValidateRgbdSensor, its link is not in the machine, the angles fail Validate.
+  absl::StatusOr<scene::RgbdFrame> RenderRgbd(const scene::RgbdSensor& sensor, const scene::JointAngles& angles,
+                                              const DepthNoiseModel& noise, std::int64_t capture_us = 0,
+                                              cv::Mat* labels = nullptr) const;
+
   const Site& site() const { return *site_; }
   const scene::MachineModel& machine() const { return *machine_; }
   const scene::Rig& rig() const { return rig_; }
@@ -79,10 +115,15 @@ class Simulator {
     double swing = 0.0;
   };
   absl::StatusOr<PosedScene> Pose(const scene::JointAngles& angles, MachineVisibility visibility) const;
-  // Traces one ray (base frame); returns colour and label. `spread_rad` is the angle one pixel
-  // subtends (0 for orthographic rays, which use `ortho_footprint_m`).
+  struct Hit {
+    float distance = 0.0f;  // along the ray; infinite for a miss
+    Eigen::Vector3f normal_in_base = Eigen::Vector3f::Zero();  // unit, facing the ray
+  };
+  // Traces one ray (base frame); returns colour and label, and the hit if `hit` is given.
+  // `spread_rad` is the angle one pixel subtends (0 for orthographic rays, which use
+  // `ortho_footprint_m`).
   Eigen::Vector3f Trace(const PosedScene& posed, const Eigen::Vector3f& origin, const Eigen::Vector3f& dir,
-                        float spread_rad, float ortho_footprint_m, TruthLabel* label) const;
+                        float spread_rad, float ortho_footprint_m, TruthLabel* label, Hit* hit = nullptr) const;
 
   scene::Rig rig_;
   std::shared_ptr<scene::EmbreeDevice> device_;

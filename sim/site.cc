@@ -152,6 +152,12 @@ double PitDepth(const PitSpec& pit, double x, double y) {
   return pit.depth_m * 0.5 * (1.0 + std::cos(M_PI * outside / pit.wall_m));
 }
 
+Eigen::AlignedBox2d PitFloorFootprint(const PitSpec& pit) {
+  // PitDepth is the full depth exactly where both distances past the floor's edges are <= 0.
+  const Eigen::Vector2d half = pit.half_extent - Eigen::Vector2d::Constant(pit.wall_m);
+  return Eigen::AlignedBox2d(pit.center - half, pit.center + half);
+}
+
 SiteSpec SiteSpec::Default() {
   SiteSpec s;
   const Eigen::Vector3f yellow(0.85f, 0.62f, 0.10f), grey(0.45f, 0.45f, 0.47f), dark(0.12f, 0.12f, 0.13f);

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 
 #include "scene/embree_device.h"
 
@@ -58,8 +59,11 @@ struct SiteSpec {
   std::string ToJson() const;
 };
 
-// Pit depth below the ground plane at (x, y) in the base frame (0 outside the pit).
+// Pit depth below the ground plane at (x, y) in the base frame (0 outside the pit): the true
+// ground surface is z = -PitDepth(x, y).
 double PitDepth(const PitSpec& pit, double x, double y);
+// The pit's flat floor, at z = -pit.depth_m: the box (base frame, x and y) inside the walls.
+Eigen::AlignedBox2d PitFloorFootprint(const PitSpec& pit);
 
 enum class Material : unsigned { kGround = 0, kBox = 1, kPipe = 2 };
 

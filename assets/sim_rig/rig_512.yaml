@@ -27,3 +27,11 @@ cameras:
     file: cameras_512/right.txt
     max_incidence_deg: 92.5
     upper_from_cam: {xyz: [-0.5, -1.6, 3.45], rpy_deg: [-135, 0, -180]}
+rgbd:
+  id: arm
+  link: arm_link
+  arm_from_sensor: {xyz: [1, 0.45, 0.7], rpy_deg: [-25, -17, -90]}
+  pinhole: {fx: 457, fy: 457, cx: 320, cy: 240, width: 640, height: 480}
+  rate_hz: 15
+  depth_range_m: [0.3, 10]
+  mesh: {step: 2, jump_abs_m: 0.05, jump_rel_per_px: 0.01, max_joint_skew_ms: 40, keep_ms: 1000}

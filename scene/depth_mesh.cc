@@ -1,0 +1,262 @@
+#include "scene/depth_mesh.h"
+
+#include <algorithm>
+#include <cstring>
+
+#include "absl/strings/str_cat.h"
+
+namespace excaview::scene {
+
+size_t DepthMesh::valid_vertex_count() const {
+  return static_cast<size_t>(std::count(valid.begin(), valid.end(), std::uint8_t{1}));
+}
+
+Eigen::Isometry3d DepthMesh::UpperNowFromMesh(double swing_now_rad) const {
+  return MachineModel::BaseFromUpper(swing_now_rad).inverse() * base_from_upper;
+}
+
+void DepthMesh::PositionsInBase(std::vector<Eigen::Vector3f>* out) const {
+  const Eigen::Matrix3f rot = base_from_upper.linear().cast<float>();
+  const Eigen::Vector3f trans = base_from_upper.translation().cast<float>();
+  out->resize(positions_in_upper.size());
+  for (size_t k = 0; k < positions_in_upper.size(); ++k) (*out)[k] = rot * positions_in_upper[k] + trans;
+}
+
+absl::StatusOr<DepthMeshBuilder> DepthMeshBuilder::Create(const RgbdSensor& sensor) {
+  if (auto s = ValidateRgbdSensor(sensor); !s.ok()) return s;
+  DepthMeshBuilder builder;
+  builder.sensor_ = sensor;
+  const calib::PinholeModel& k = sensor.intrinsics;
+  const int step = sensor.mesh.step;
+  builder.cols_ = (k.width - 1) / step + 1;
+  builder.rows_ = (k.height - 1) / step + 1;
+  builder.ray_xy_per_z_.resize(static_cast<size_t>(builder.cols_) * builder.rows_);
+  for (int j = 0; j < builder.rows_; ++j) {
+    for (int i = 0; i < builder.cols_; ++i) {
+      // Eq. 13 at unit depth; the pixel centre is at +0.5.
+      const Eigen::Vector3d ray = SensorFromPixelDepth(k, Eigen::Vector2d(i * step + 0.5, j * step + 0.5), 1.0);
+      builder.ray_xy_per_z_[static_cast<size_t>(j) * builder.cols_ + i] = ray.head<2>().cast<float>();
+    }
+  }
+  return builder;
+}
+
+absl::Status DepthMeshBuilder::Build(const RgbdFrame& frame, const Eigen::Isometry3d& upper_from_sensor,
+                                     const Eigen::Isometry3d& base_from_upper, DepthMesh* mesh) const {
+  if (auto s = ValidateRgbdFrame(sensor_, frame); !s.ok()) return s;
+  const int step = sensor_.mesh.step;
+  const size_t n = static_cast<size_t>(cols_) * rows_;
+  mesh->cols = cols_;
+  mesh->rows = rows_;
+  mesh->step = step;
+  mesh->capture_us = frame.capture_us;
+  mesh->upper_from_sensor = upper_from_sensor;
+  mesh->base_from_upper = base_from_upper;
+  mesh->positions_in_upper.resize(n);
+  mesh->rgb.resize(n);
+  mesh->height_m.resize(n);
+  mesh->depth_m.resize(n);
+  mesh->valid.resize(n);
+
+  // Vertices: Eq. 13 through the precomputed rays, then upper_from_sensor.
+  const Eigen::Matrix3f rot = upper_from_sensor.linear().cast<float>();
+  const Eigen::Vector3f trans = upper_from_sensor.translation().cast<float>();
+  const float min_z = static_cast<float>(sensor_.min_depth_m), max_z = static_cast<float>(sensor_.max_depth_m);
+  constexpr float kUnit = static_cast<float>(kDepthUnitM);
+  std::int64_t first_valid = -1, last_valid = -1;
+  for (int j = 0; j < rows_; ++j) {
+    const std::uint16_t* depth_row = frame.depth_mm.ptr<std::uint16_t>(j * step);
+    const std::uint8_t* rgb_row = frame.rgb.ptr<std::uint8_t>(j * step);
+    for (int i = 0; i < cols_; ++i) {
+      const size_t k = static_cast<size_t>(j) * cols_ + i;
+      const int u = i * step;
+      const float z = depth_row[u] * kUnit;
+      if (depth_row[u] == 0 || z < min_z || z > max_z) {
+        mesh->valid[k] = 0;
+        mesh->depth_m[k] = 0.0f;
+        mesh->height_m[k] = 0.0f;
+        mesh->rgb[k] = {0, 0, 0};
+        // Stand in for the hole with the last vertex on the surface (patched below for the ones
+        // before the first), so degenerate triangles stay where the surface is.
+        if (last_valid >= 0) mesh->positions_in_upper[k] = mesh->positions_in_upper[last_valid];
+        continue;
+      }
+      const Eigen::Vector2f& xy = ray_xy_per_z_[k];
+      const Eigen::Vector3f p = rot * Eigen::Vector3f(xy.x() * z, xy.y() * z, z) + trans;
+      mesh->positions_in_upper[k] = p;
+      mesh->height_m[k] = p.z();
+      mesh->depth_m[k] = z;
+      mesh->rgb[k] = {rgb_row[3 * u], rgb_row[3 * u + 1], rgb_row[3 * u + 2]};
+      mesh->valid[k] = 1;
+      if (first_valid < 0) first_valid = static_cast<std::int64_t>(k);
+      last_valid = static_cast<std::int64_t>(k);
+    }
+  }
+  if (first_valid < 0) {
+    return absl::InvalidArgumentError(absl::StrCat("RGB-D sensor '", sensor_.id, "': depth frame at ",
+                                                   frame.capture_us, " us has no returns in [", sensor_.min_depth_m,
+                                                   ", ", sensor_.max_depth_m, "] m"));
+  }
+  for (std::int64_t k = 0; k < first_valid; ++k) mesh->positions_in_upper[k] = mesh->positions_in_upper[first_valid];
+
+  // Triangles: both halves of every quad, kept by the rules in the header.
+  // Written through raw pointers into vectors sized for every slot, then cut to what was kept:
+  // growing a vector per triangle costs more than the test itself.
+  const size_t max_triangles = mesh->max_triangle_count();
+  mesh->indices.resize(3 * max_triangles);
+  mesh->triangle_slots.resize(max_triangles);
+  std::uint32_t* out = mesh->indices.data();
+  std::uint32_t* out_slot = mesh->triangle_slots.data();
+  const float jump_abs = static_cast<float>(sensor_.mesh.jump_abs_m);
+  const float jump_rel = static_cast<float>(sensor_.mesh.jump_rel_per_px * step);
+  const float* z = mesh->depth_m.data();
+  const std::uint8_t* ok = mesh->valid.data();
+  auto keep = [&](std::uint32_t a, std::uint32_t b, std::uint32_t c) {
+    if (!(ok[a] & ok[b] & ok[c])) return false;
+    const float lo = std::min({z[a], z[b], z[c]}), hi = std::max({z[a], z[b], z[c]});
+    return hi - lo <= jump_abs + jump_rel * lo;
+  };
+  const std::uint32_t cols = static_cast<std::uint32_t>(cols_);
+  std::uint32_t slot = 0;
+  for (int j = 0; j + 1 < rows_; ++j) {
+    for (int i = 0; i + 1 < cols_; ++i, slot += 2) {
+      const std::uint32_t a = static_cast<std::uint32_t>(j) * cols + i, b = a + 1, c = a + cols, d = c + 1;
+      if (keep(a, c, d)) {
+        out[0] = a, out[1] = c, out[2] = d;
+        out += 3;
+        *out_slot++ = slot;
+      }
+      if (keep(a, d, b)) {
+        out[0] = a, out[1] = d, out[2] = b;
+        out += 3;
+        *out_slot++ = slot + 1;
+      }
+    }
+  }
+  mesh->indices.resize(static_cast<size_t>(out - mesh->indices.data()));
+  mesh->triangle_slots.resize(static_cast<size_t>(out_slot - mesh->triangle_slots.data()));
+  if (mesh->indices.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat("RGB-D sensor '", sensor_.id, "': depth frame at ",
+                                                   frame.capture_us,
+                                                   " us has returns but no triangle without a depth jump or hole"));
+  }
+  return absl::OkStatus();
+}
+
+// --- Embree geometry ---
+
+absl::StatusOr<std::unique_ptr<DepthMeshGeometry>> DepthMeshGeometry::Create(std::shared_ptr<EmbreeDevice> device,
+                                                                             size_t max_vertices, size_t max_triangles,
+                                                                             DepthBvhUpdate mode) {
+  if (max_vertices == 0 || max_triangles == 0 || max_vertices > (1u << 30) || max_triangles > (1u << 30)) {
+    return absl::InvalidArgumentError(absl::StrCat("depth mesh capacity of ", max_vertices, " vertices and ",
+                                                   max_triangles, " triangles is out of range"));
+  }
+  std::unique_ptr<DepthMeshGeometry> g(new DepthMeshGeometry());
+  g->device_ = std::move(device);
+  g->mode_ = mode;
+  g->max_vertices_ = max_vertices;
+  g->max_triangles_ = max_triangles;
+  g->scene_ = rtcNewScene(g->device_->get());
+  // A two-level build (scene quality LOW) is what makes Embree honour the geometry's own
+  // quality, REFIT included; the dynamic flag tells it the scene changes every frame. Compact
+  // leaves (indices, not copies of the vertices) halve what a refit has to rewrite; measured
+  // 10-30 % faster updates at step 2.
+  rtcSetSceneFlags(g->scene_, RTC_SCENE_FLAG_DYNAMIC | RTC_SCENE_FLAG_COMPACT);
+  rtcSetSceneBuildQuality(g->scene_, RTC_BUILD_QUALITY_LOW);
+  g->geometry_ = rtcNewGeometry(g->device_->get(), RTC_GEOMETRY_TYPE_TRIANGLE);
+  // Which mesh vertices each primitive is made of (what Triangle() answers).
+  g->own_triangles_.assign(3 * max_triangles, 0);
+  g->triangles_ = g->own_triangles_.data();
+  if (mode == DepthBvhUpdate::kRefit) {
+    // Embree refits only when nothing but the vertex buffer changed (a changed index buffer
+    // makes it rebuild, with its slower SAH builder). So every grid slot gets three vertices of
+    // its own and a fixed index buffer; a dropped triangle collapses its three onto one point.
+    rtcSetGeometryBuildQuality(g->geometry_, RTC_BUILD_QUALITY_REFIT);
+    g->vertices_ = static_cast<Eigen::Vector3f*>(rtcSetNewGeometryBuffer(
+        g->geometry_, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, sizeof(Eigen::Vector3f), 3 * max_triangles));
+    auto* index = static_cast<std::uint32_t*>(rtcSetNewGeometryBuffer(
+        g->geometry_, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(std::uint32_t), max_triangles));
+    if (g->vertices_ != nullptr && index != nullptr) {
+      std::memset(static_cast<void*>(g->vertices_), 0, 3 * max_triangles * sizeof(Eigen::Vector3f));
+      for (std::uint32_t i = 0; i < 3 * max_triangles; ++i) index[i] = i;
+    }
+  } else {
+    rtcSetGeometryBuildQuality(g->geometry_, RTC_BUILD_QUALITY_LOW);
+    g->own_vertices_.assign(max_vertices + 1, Eigen::Vector3f::Zero());
+    g->vertices_ = g->own_vertices_.data();
+  }
+  rtcAttachGeometryByID(g->scene_, g->geometry_, 0);
+  if (auto s = g->device_->TakeError(); !s.ok() || g->vertices_ == nullptr || g->triangles_ == nullptr) {
+    return absl::InternalError(absl::StrCat("cannot make the depth mesh geometry: ", s.message()));
+  }
+  return g;
+}
+
+DepthMeshGeometry::~DepthMeshGeometry() {
+  if (geometry_ != nullptr) rtcReleaseGeometry(geometry_);
+  if (scene_ != nullptr) rtcReleaseScene(scene_);
+}
+
+absl::Status DepthMeshGeometry::Update(const DepthMesh& mesh) {
+  const size_t n = mesh.vertex_count();
+  const size_t slots = mesh.max_triangle_count();
+  if (n > max_vertices_ || slots > max_triangles_ || n == 0 || mesh.triangle_count() == 0) {
+    return absl::OutOfRangeError(absl::StrCat("depth mesh of ", n, " vertices and ", slots,
+                                              " grid triangles does not fit a geometry made for ", max_vertices_,
+                                              " and ", max_triangles_, " (or is empty)"));
+  }
+  if (mode_ == DepthBvhUpdate::kRefit) {
+    // Every slot in order: the kept triangle if the mesh has it, else three copies of the
+    // quad's first corner (a point on or next to the surface, so the BVH's bounds stay local).
+    // Slots past the mesh's grid collapse onto vertex 0.
+    const Eigen::Vector3f* p = mesh.positions_in_upper.data();
+    const std::uint32_t* kept = mesh.indices.data();
+    const std::uint32_t* kept_slot = mesh.triangle_slots.data();
+    const std::uint32_t* kept_end = kept_slot + mesh.triangle_slots.size();
+    std::uint32_t* tri = triangles_;
+    Eigen::Vector3f* v = vertices_;
+    const std::uint32_t cols = static_cast<std::uint32_t>(mesh.cols);
+    std::uint32_t slot = 0;
+    for (std::uint32_t j = 0; j + 1 < static_cast<std::uint32_t>(mesh.rows); ++j) {
+      for (std::uint32_t i = 0; i + 1 < cols; ++i) {
+        const std::uint32_t a = j * cols + i;
+        for (int half = 0; half < 2; ++half, ++slot, tri += 3, v += 3) {
+          if (kept_slot != kept_end && *kept_slot == slot) {
+            tri[0] = kept[0];
+            tri[1] = kept[1];
+            tri[2] = kept[2];
+            kept += 3;
+            ++kept_slot;
+          } else {
+            tri[0] = tri[1] = tri[2] = a;
+          }
+          v[0] = p[tri[0]];
+          v[1] = p[tri[1]];
+          v[2] = p[tri[2]];
+        }
+      }
+    }
+    std::fill(tri, triangles_ + 3 * max_triangles_, 0u);
+    std::fill(v, vertices_ + 3 * max_triangles_, p[0]);
+    rtcUpdateGeometryBuffer(geometry_, RTC_BUFFER_TYPE_VERTEX, 0);
+    primitive_count_ = max_triangles_;
+  } else {
+    std::memcpy(static_cast<void*>(vertices_), mesh.positions_in_upper.data(), n * sizeof(Eigen::Vector3f));
+    std::memcpy(triangles_, mesh.indices.data(), mesh.indices.size() * sizeof(std::uint32_t));
+    primitive_count_ = mesh.triangle_count();
+    // Sharing the same buffers with new counts is how Embree 3 takes a changing triangle count.
+    rtcSetSharedGeometryBuffer(geometry_, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, vertices_, 0,
+                               sizeof(Eigen::Vector3f), n);
+    rtcSetSharedGeometryBuffer(geometry_, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, triangles_, 0,
+                               3 * sizeof(std::uint32_t), primitive_count_);
+  }
+  rtcCommitGeometry(geometry_);
+  rtcCommitScene(scene_);
+  if (auto s = device_->TakeError(); !s.ok()) {
+    return absl::InternalError(absl::StrCat("depth mesh commit failed: ", s.message()));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace excaview::scene

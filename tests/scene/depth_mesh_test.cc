@@ -1,0 +1,340 @@
+// The depth mesh on synthetic depth images with known answers: Eq. 12-13, grid topology,
+// discontinuities, holes, decimation, bad frames, and the two Embree update modes.
+#include "scene/depth_mesh.h"
+
+#include <cmath>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "scene/virtual_camera.h"
+
+namespace excaview::scene {
+namespace {
+
+RgbdSensor SmallSensor(int step = 1) {
+  RgbdSensor sensor;
+  sensor.intrinsics = {60.0, 62.0, 32.3, 23.7, 64, 48};
+  sensor.mesh.step = step;
+  return sensor;
+}
+
+// A frame with every pixel at `depth_mm` and a colour that encodes the pixel (r = x, g = y).
+RgbdFrame PlaneFrame(const RgbdSensor& sensor, std::uint16_t depth_mm) {
+  RgbdFrame frame;
+  frame.depth_mm = cv::Mat(sensor.intrinsics.height, sensor.intrinsics.width, CV_16UC1, cv::Scalar(depth_mm));
+  frame.rgb.create(sensor.intrinsics.height, sensor.intrinsics.width, CV_8UC3);
+  for (int y = 0; y < frame.rgb.rows; ++y)
+    for (int x = 0; x < frame.rgb.cols; ++x) frame.rgb.at<cv::Vec3b>(y, x) = cv::Vec3b(x, y, 7);
+  frame.capture_us = 1000;
+  return frame;
+}
+
+// The sensor 3 m above the ground looking straight down: a plane at depth 3 m is the ground.
+const Eigen::Isometry3d kUpperFromSensorDown =
+    LookAt(Eigen::Vector3d(1.0, 2.0, 3.0), Eigen::Vector3d(1.0, 2.0, 0.0), Eigen::Vector3d::UnitX());
+
+TEST(DepthPoints, Eq12And13RoundTripOverTheImage) {
+  const calib::PinholeModel k = SmallSensor().intrinsics;
+  double worst_pixel = 0.0, worst_point = 0.0;
+  for (double v = 0.0; v <= k.height; v += 0.37) {
+    for (double u = 0.0; u <= k.width; u += 0.41) {
+      for (double z : {0.3, 1.7, 9.9}) {
+        const Eigen::Vector3d p = SensorFromPixelDepth(k, {u, v}, z);
+        EXPECT_DOUBLE_EQ(p.z(), z);
+        Eigen::Vector2d pixel;
+        double depth = 0.0;
+        ASSERT_TRUE(PixelDepthFromSensor(k, p, &pixel, &depth));
+        worst_pixel = std::max(worst_pixel, (pixel - Eigen::Vector2d(u, v)).norm());
+        worst_point = std::max(worst_point, (SensorFromPixelDepth(k, pixel, depth) - p).norm());
+      }
+    }
+  }
+  EXPECT_LT(worst_pixel, 1e-9);
+  EXPECT_LT(worst_point, 1e-9);
+  // Point -> pixel -> point for random points in front of the sensor (fixed seed).
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> xy(-3.0, 3.0), zs(0.2, 10.0);
+  for (int i = 0; i < 1000; ++i) {
+    const Eigen::Vector3d p(xy(rng), xy(rng), zs(rng));
+    Eigen::Vector2d pixel;
+    double depth = 0.0;
+    ASSERT_TRUE(PixelDepthFromSensor(k, p, &pixel, &depth));
+    EXPECT_LT((SensorFromPixelDepth(k, pixel, depth) - p).norm(), 1e-9);
+  }
+  // The principal point looks along the axis; Eq. 13 scales x by (u - cx) / fx.
+  EXPECT_LT((SensorFromPixelDepth(k, {k.cx, k.cy}, 2.0) - Eigen::Vector3d(0, 0, 2)).norm(), 1e-12);
+  EXPECT_NEAR(SensorFromPixelDepth(k, {k.cx + k.fx, k.cy}, 2.0).x(), 2.0, 1e-12);
+  EXPECT_NEAR(SensorFromPixelDepth(k, {k.cx, k.cy - k.fy}, 2.0).y(), -2.0, 1e-12);
+  Eigen::Vector2d pixel;
+  double depth;
+  EXPECT_FALSE(PixelDepthFromSensor(k, Eigen::Vector3d(0, 0, -1), &pixel, &depth));
+}
+
+TEST(DepthMesh, PlaneGivesTheFullGridAtGroundHeight) {
+  const RgbdSensor sensor = SmallSensor();
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder.ok()) << builder.status();
+  DepthMesh mesh;
+  ASSERT_TRUE(builder->Build(PlaneFrame(sensor, 3000), kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.cols, 64);
+  EXPECT_EQ(mesh.rows, 48);
+  EXPECT_EQ(mesh.valid_vertex_count(), 64u * 48u);
+  EXPECT_EQ(mesh.triangle_count(), 2u * 63 * 47);
+  EXPECT_EQ(mesh.triangle_count(), mesh.max_triangle_count());
+  for (size_t k = 0; k < mesh.vertex_count(); ++k) {
+    ASSERT_NEAR(mesh.height_m[k], 0.0f, 1e-5f) << k;
+    ASSERT_FLOAT_EQ(mesh.positions_in_upper[k].z(), mesh.height_m[k]);
+  }
+  // Vertex (i, j) is pixel (i, j): its point is Eq. 13 at the pixel centre, and its colour the
+  // pixel's.
+  const int i = 50, j = 9;
+  const size_t v = static_cast<size_t>(j) * mesh.cols + i;
+  const Eigen::Vector3d expected = kUpperFromSensorDown * SensorFromPixelDepth(sensor.intrinsics, {i + 0.5, j + 0.5}, 3.0);
+  EXPECT_LT((mesh.positions_in_upper[v].cast<double>() - expected).norm(), 1e-5);
+  EXPECT_EQ(mesh.rgb[v][0], i);
+  EXPECT_EQ(mesh.rgb[v][1], j);
+  // Triangles face the sensor: (v1 - v0) x (v2 - v0) points up, towards the sensor above.
+  for (size_t t = 0; t < mesh.triangle_count(); t += 97) {
+    const Eigen::Vector3f& a = mesh.positions_in_upper[mesh.indices[3 * t]];
+    const Eigen::Vector3f n = (mesh.positions_in_upper[mesh.indices[3 * t + 1]] - a)
+                                  .cross(mesh.positions_in_upper[mesh.indices[3 * t + 2]] - a);
+    EXPECT_GT(n.z(), 0.0f) << t;
+  }
+}
+
+TEST(DepthMesh, NoTriangleAcrossADepthStep) {
+  const RgbdSensor sensor = SmallSensor();
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder.ok());
+  RgbdFrame frame = PlaneFrame(sensor, 2000);
+  frame.depth_mm.colRange(40, 64).setTo(2500);  // a 0.5 m step between columns 39 and 40
+  DepthMesh mesh;
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  // Exactly the column of quads between grid columns 39 and 40 goes.
+  EXPECT_EQ(mesh.triangle_count(), 2u * 63 * 47 - 2u * 47);
+  for (size_t t = 0; t < mesh.triangle_count(); ++t) {
+    float lo = 1e9f, hi = -1e9f;
+    for (int c = 0; c < 3; ++c) {
+      lo = std::min(lo, mesh.depth_m[mesh.indices[3 * t + c]]);
+      hi = std::max(hi, mesh.depth_m[mesh.indices[3 * t + c]]);
+    }
+    ASSERT_LT(hi - lo, 0.01f) << "triangle " << t << " bridges the step";
+  }
+  // A small jump within the rule's tolerance (0.05 m + 1 % per pixel of 2 m) stays joined.
+  frame.depth_mm.colRange(40, 64).setTo(2060);
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.triangle_count(), 2u * 63 * 47);
+  // The relative part scales with range: a 0.13 m jump splits the mesh at 2 m (limit 0.07 m)
+  // but not at 9 m (limit 0.14 m), where 0.16 m does.
+  frame.depth_mm.colRange(40, 64).setTo(2130);
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.triangle_count(), 2u * 63 * 47 - 2u * 47);
+  frame.depth_mm.setTo(9000);
+  frame.depth_mm.colRange(40, 64).setTo(9130);
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.triangle_count(), 2u * 63 * 47);
+  frame.depth_mm.colRange(40, 64).setTo(9160);
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.triangle_count(), 2u * 63 * 47 - 2u * 47);
+}
+
+TEST(DepthMesh, MissingReturnsMakeHoles) {
+  const RgbdSensor sensor = SmallSensor(2);
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder.ok());
+  RgbdFrame frame = PlaneFrame(sensor, 2000);
+  DepthMesh mesh;
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  const size_t full = mesh.triangle_count();
+  ASSERT_EQ(full, 2u * 31 * 23);
+  // An interior grid vertex without a return takes its six triangles with it.
+  frame.depth_mm.at<std::uint16_t>(10, 20) = 0;
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.triangle_count(), full - 6);
+  const size_t hole = 5 * mesh.cols + 10;
+  EXPECT_EQ(mesh.valid[hole], 0);
+  for (std::uint32_t index : mesh.indices) ASSERT_NE(index, hole);
+  EXPECT_TRUE(mesh.positions_in_upper[hole].allFinite());
+  // The top-left corner lies on its quad's diagonal, so both of that quad's triangles go; a
+  // pixel between grid vertices is not sampled at all.
+  frame.depth_mm.at<std::uint16_t>(0, 0) = 0;
+  frame.depth_mm.at<std::uint16_t>(11, 21) = 0;
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.triangle_count(), full - 6 - 2);
+  // Returns outside the sensor's range are no returns.
+  frame = PlaneFrame(sensor, 2000);
+  frame.depth_mm.row(0).setTo(200);     // nearer than 0.3 m
+  frame.depth_mm.row(46).setTo(12000);  // farther than 10 m (row 46 = grid row 23, the last)
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.triangle_count(), 2u * 31 * 21);
+}
+
+TEST(DepthMesh, DecimationSamplesEveryStepPixels) {
+  for (int step : {1, 2, 3, 4, 8}) {
+    const RgbdSensor sensor = SmallSensor(step);
+    auto builder = DepthMeshBuilder::Create(sensor);
+    ASSERT_TRUE(builder.ok());
+    RgbdFrame frame = PlaneFrame(sensor, 2000);
+    // Depth varies per pixel so a vertex shows which pixel it read.
+    for (int y = 0; y < 48; ++y)
+      for (int x = 0; x < 64; ++x) frame.depth_mm.at<std::uint16_t>(y, x) = static_cast<std::uint16_t>(2000 + x + 3 * y);
+    DepthMesh mesh;
+    ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+    const int cols = (64 - 1) / step + 1, rows = (48 - 1) / step + 1;
+    EXPECT_EQ(mesh.cols, cols);
+    EXPECT_EQ(mesh.rows, rows);
+    EXPECT_EQ(mesh.triangle_count(), 2u * (cols - 1) * (rows - 1)) << "step " << step;
+    for (int j = 0; j < rows; ++j) {
+      for (int i = 0; i < cols; ++i) {
+        const size_t v = static_cast<size_t>(j) * cols + i;
+        const int x = i * step, y = j * step;
+        ASSERT_NEAR(mesh.depth_m[v], (2000 + x + 3 * y) * 1e-3f, 1e-6f);
+        const Eigen::Vector3d expected = SensorFromPixelDepth(sensor.intrinsics, {x + 0.5, y + 0.5}, mesh.depth_m[v]);
+        ASSERT_LT((mesh.positions_in_upper[v].cast<double>() - expected).norm(), 1e-5);
+        ASSERT_EQ(mesh.rgb[v][0], x);
+      }
+    }
+  }
+}
+
+TEST(DepthMesh, ReusesItsBuffers) {
+  const RgbdSensor sensor = SmallSensor(2);
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder.ok());
+  DepthMesh mesh;
+  RgbdFrame frame = PlaneFrame(sensor, 2000);
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  const void* positions = mesh.positions_in_upper.data();
+  const void* indices = mesh.indices.data();
+  frame.depth_mm.colRange(0, 10).setTo(0);  // fewer triangles, same buffers
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  frame.depth_mm.setTo(2500);
+  ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.positions_in_upper.data(), positions);
+  EXPECT_EQ(mesh.indices.data(), indices);
+}
+
+void ExpectError(const absl::Status& status, absl::StatusCode code, const std::string& needle) {
+  EXPECT_EQ(status.code(), code) << status;
+  EXPECT_NE(status.message().find(needle), std::string::npos) << status.message();
+}
+
+TEST(DepthMesh, BadFramesAreClearErrors) {
+  const RgbdSensor sensor = SmallSensor(2);
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder.ok());
+  DepthMesh mesh;
+  const Eigen::Isometry3d id = Eigen::Isometry3d::Identity();
+  RgbdFrame frame = PlaneFrame(sensor, 2000);
+  frame.depth_mm = cv::Mat(480, 640, CV_16UC1, cv::Scalar(2000));
+  ExpectError(builder->Build(frame, id, id, &mesh), absl::StatusCode::kInvalidArgument,
+              "depth frame is 640x480 but the intrinsics are for 64x48");
+  frame = PlaneFrame(sensor, 2000);
+  frame.depth_mm.convertTo(frame.depth_mm, CV_32F);
+  ExpectError(builder->Build(frame, id, id, &mesh), absl::StatusCode::kInvalidArgument, "16-bit");
+  frame = PlaneFrame(sensor, 2000);
+  frame.rgb = cv::Mat(24, 32, CV_8UC3);
+  ExpectError(builder->Build(frame, id, id, &mesh), absl::StatusCode::kInvalidArgument, "registered");
+  frame = PlaneFrame(sensor, 0);
+  ExpectError(builder->Build(frame, id, id, &mesh), absl::StatusCode::kInvalidArgument, "no returns");
+  frame = PlaneFrame(sensor, 15000);  // all beyond the range
+  ExpectError(builder->Build(frame, id, id, &mesh), absl::StatusCode::kInvalidArgument, "no returns");
+  // Returns, but only on isolated grid vertices: nothing to triangulate.
+  frame = PlaneFrame(sensor, 0);
+  frame.depth_mm.at<std::uint16_t>(10, 10) = 2000;
+  ExpectError(builder->Build(frame, id, id, &mesh), absl::StatusCode::kInvalidArgument, "no triangle");
+
+  RgbdSensor bad = sensor;
+  bad.mesh.step = 0;
+  ExpectError(DepthMeshBuilder::Create(bad).status(), absl::StatusCode::kInvalidArgument, "step");
+  bad = sensor;
+  bad.min_depth_m = 5.0;
+  bad.max_depth_m = 4.0;
+  ExpectError(DepthMeshBuilder::Create(bad).status(), absl::StatusCode::kInvalidArgument, "depth range");
+}
+
+// Rays from the sensor through pixel centres, traced against the geometry: distance per ray
+// (inf for a miss).
+std::vector<float> TraceFromSensor(RTCScene scene, const RgbdSensor& sensor, const Eigen::Isometry3d& upper_from_sensor) {
+  std::vector<float> out;
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  for (int y = 0; y < sensor.intrinsics.height; y += 3) {
+    for (int x = 0; x < sensor.intrinsics.width; x += 3) {
+      const Eigen::Vector3d dir = upper_from_sensor.linear() * sensor.intrinsics.CamFromImg({x + 1.0, y + 1.0});
+      RTCRayHit rh = MakeRayHit(upper_from_sensor.translation().cast<float>(), dir.cast<float>());
+      rtcIntersect1(scene, &context, &rh);
+      out.push_back(rh.hit.geomID == RTC_INVALID_GEOMETRY_ID ? INFINITY : rh.ray.tfar);
+    }
+  }
+  return out;
+}
+
+TEST(DepthMeshGeometry, RefitAndRebuildTraceTheSameChangingMeshes) {
+  auto device = EmbreeDevice::Create(1);
+  ASSERT_TRUE(device.ok());
+  const RgbdSensor sensor = SmallSensor(2);
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder.ok());
+  const size_t max_vertices = static_cast<size_t>(builder->cols()) * builder->rows();
+  const size_t max_triangles = 2u * (builder->cols() - 1) * (builder->rows() - 1);
+  auto refit = DepthMeshGeometry::Create(*device, max_vertices, max_triangles, DepthBvhUpdate::kRefit);
+  auto rebuild = DepthMeshGeometry::Create(*device, max_vertices, max_triangles, DepthBvhUpdate::kRebuild);
+  ASSERT_TRUE(refit.ok() && rebuild.ok());
+  std::mt19937 rng(3);
+  DepthMesh mesh;
+  for (int f = 0; f < 6; ++f) {
+    // A tilted plane moving away, with a changing hole and a changing step: topology changes
+    // every frame, which a refit must follow as well as a rebuild does.
+    RgbdFrame frame = PlaneFrame(sensor, 0);
+    for (int y = 0; y < 48; ++y)
+      for (int x = 0; x < 64; ++x)
+        frame.depth_mm.at<std::uint16_t>(y, x) = static_cast<std::uint16_t>(1500 + 200 * f + 10 * x + (x > 30 + f ? 800 : 0));
+    const int hx = 4 + 6 * f, hy = 30 - 3 * f;
+    frame.depth_mm(cv::Rect(hx, hy, 9, 7)).setTo(0);
+    ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &mesh).ok());
+    ASSERT_TRUE((*refit)->Update(mesh).ok());
+    ASSERT_TRUE((*rebuild)->Update(mesh).ok());
+    EXPECT_EQ((*refit)->primitive_count(), max_triangles);
+    EXPECT_EQ((*rebuild)->primitive_count(), mesh.triangle_count());
+    const std::vector<float> a = TraceFromSensor((*refit)->scene(), sensor, kUpperFromSensorDown);
+    const std::vector<float> b = TraceFromSensor((*rebuild)->scene(), sensor, kUpperFromSensorDown);
+    ASSERT_EQ(a.size(), b.size());
+    int hits = 0, misses = 0;
+    for (size_t r = 0; r < a.size(); ++r) {
+      if (std::isinf(b[r])) {
+        ASSERT_TRUE(std::isinf(a[r])) << "frame " << f << " ray " << r << ": refit hits a dropped triangle";
+        ++misses;
+      } else {
+        ASSERT_NEAR(a[r], b[r], 1e-4f) << "frame " << f << " ray " << r;
+        ++hits;
+      }
+    }
+    // Both the hole and the step leave rays that miss; most rays hit.
+    EXPECT_GT(misses, 5) << f;
+    EXPECT_GT(hits, static_cast<int>(a.size()) * 3 / 4) << f;
+  }
+  // Hits name triangles by prim id; both modes map them back to the mesh's vertices.
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  const Eigen::Vector3d dir = kUpperFromSensorDown.linear() * sensor.intrinsics.CamFromImg({10.0, 10.0});
+  for (DepthMeshGeometry* g : {refit->get(), rebuild->get()}) {
+    RTCRayHit rh = MakeRayHit(kUpperFromSensorDown.translation().cast<float>(), dir.cast<float>());
+    rtcIntersect1(g->scene(), &context, &rh);
+    ASSERT_NE(rh.hit.geomID, RTC_INVALID_GEOMETRY_ID);
+    const auto tri = g->Triangle(rh.hit.primID);
+    const Eigen::Vector3f p = kUpperFromSensorDown.translation().cast<float>() + rh.ray.tfar * dir.cast<float>();
+    for (std::uint32_t v : tri) EXPECT_LT((mesh.positions_in_upper[v] - p).norm(), 0.25f);
+  }
+  // A mesh larger than the capacity is refused.
+  const RgbdSensor big = SmallSensor(1);
+  auto big_builder = DepthMeshBuilder::Create(big);
+  ASSERT_TRUE(big_builder.ok());
+  ASSERT_TRUE(big_builder->Build(PlaneFrame(big, 2000), kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ((*refit)->Update(mesh).code(), absl::StatusCode::kOutOfRange);
+  EXPECT_EQ((*rebuild)->Update(mesh).code(), absl::StatusCode::kOutOfRange);
+}
+
+}  // namespace
+}  // namespace excaview::scene
