@@ -3,6 +3,7 @@
 //
 // The fixture simulates the 2048 x 2048 rig once (a few seconds) and keeps it for every
 // benchmark. Ratios are printed from measurements taken side by side in this one run.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -118,6 +119,27 @@ BENCHMARK(BM_RenderProposed1280x720Cached)
     ->Unit(benchmark::kMillisecond)
     ->MinTime(2.0);
 
+// A viewer whose viewpoint moves every frame (an operator dragging the view): the rear view
+// circling the swing axis by 1 degree per frame, so every frame rebuilds the view cache.
+scene::VirtualCamera OrbitView(const scene::VirtualCamera& start, int step) {
+  scene::VirtualCamera v = start;
+  v.parent_from_view = Eigen::AngleAxisd(step * M_PI / 180.0, Eigen::Vector3d::UnitZ()) * start.parent_from_view;
+  return v;
+}
+
+void BM_RenderMovingView1280x720(benchmark::State& state) {
+  World& w = GetWorld();
+  auto start = scene::ViewPreset("rear", 1280, 720);
+  cv::Mat rgb;
+  scene::ViewCache cache;
+  int step = 0;
+  for (auto _ : state) {
+    w.renderer->Render(*w.frame, OrbitView(*start, ++step), {}, &rgb, &cache);
+    benchmark::DoNotOptimize(rgb.data);
+  }
+}
+BENCHMARK(BM_RenderMovingView1280x720)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
 void BM_JpegEncode1280x720(benchmark::State& state) {
   World& w = GetWorld();
   auto view = scene::ViewPreset("rear", 1280, 720);
@@ -160,6 +182,9 @@ void PrintRatios() {
   const double render = time_ms([&] { w.renderer->Render(*w.frame, *view, {}, &rgb); }, 20);
   scene::ViewCache cache;
   const double cached = time_ms([&] { w.renderer->Render(*w.frame, *view, {}, &rgb, &cache); }, 50);
+  int step = 0;
+  scene::ViewCache moving_cache;
+  const double moving = time_ms([&] { w.renderer->Render(*w.frame, OrbitView(*view, ++step), {}, &rgb, &moving_cache); }, 20);
   scene::JpegCodec codec;
   std::vector<std::uint8_t> bytes;
   const double encode = time_ms([&] { (void)codec.Encode(rgb, 85, &bytes); }, 50);
@@ -170,15 +195,23 @@ void PrintRatios() {
   } else {
     std::printf("  occlusion pass (1 core): %.2f ms (brute force skipped)\n", culled);
   }
-  std::printf("  proposed 1280x720 rear frame (2 cores): %.2f ms without view cache, %.2f ms with (still viewer); "
-              "TurboJPEG encode q85 (1 core): %.2f ms; cached shading / encode = %.2f\n",
-              render, cached, encode, cached / encode);
+  std::printf("  proposed 1280x720 rear frame (2 cores): %.2f ms without view cache, %.2f ms with (still viewer), "
+              "%.2f ms for a moving viewer; TurboJPEG encode q85 (1 core): %.2f ms; cached shading / encode = %.2f, "
+              "moving / encode = %.2f\n",
+              render, cached, moving, encode, cached / encode, moving / encode);
 }
 
 }  // namespace
 }  // namespace excaview
 
 int main(int argc, char** argv) {
+  // EXCAVIEW_BENCH_THREADS=1 runs everything on the main thread, whose CPU time (the "CPU"
+  // column) then counts all the work: comparable figures on a machine busy with other jobs.
+  std::unique_ptr<tbb::global_control> threads;
+  if (const char* n = std::getenv("EXCAVIEW_BENCH_THREADS")) {
+    threads = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism,
+                                                    std::max(1, std::atoi(n)));
+  }
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();

@@ -11,6 +11,7 @@ add_library(excaview_scene
   rig.cc
   image_io.cc
   virtual_camera.cc
+  dome_raster.cc
   renderer.cc
   rgbd_sensor.cc
   depth_mesh.cc

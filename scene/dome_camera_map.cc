@@ -27,6 +27,8 @@ DomeCameraMap DomeCameraMap::Build(const DomeMesh& dome, const std::vector<RigCa
   map.fov_mask.assign(n, 0);
   map.static_mask.assign(n, 0);
   map.bins.resize(cameras.size());
+  map.num_cameras = static_cast<int>(cameras.size());
+  map.pixels.assign(n * cameras.size(), VertexPixel{});
 
   for (size_t c = 0; c < cameras.size(); ++c) {
     map.camera_centers.push_back(cameras[c].upper_from_cam.translation().cast<float>());
@@ -47,6 +49,8 @@ DomeCameraMap DomeCameraMap::Build(const DomeMesh& dome, const std::vector<RigCa
         Eigen::Vector2d pixel;
         if (!model.ImgFromCam(p_cam, &pixel) || !model.InImage(pixel)) continue;
         in_fov[c][v] = 1;
+        map.pixels[v * cameras.size() + c] = {static_cast<float>(pixel.x()), static_cast<float>(pixel.y()),
+                                              static_cast<float>(std::atan2(p_cam.head<2>().norm(), p_cam.z()))};
         if (static_occluders == nullptr) {
           unblocked[c][v] = 1;
           continue;

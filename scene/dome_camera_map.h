@@ -38,6 +38,19 @@ struct CameraDirectionBins {
 };
 
 struct DomeCameraMap {
+  // Where a dome vertex lands in a camera: the dome's texture coordinates (seed 000 maps each
+  // vertex into the images; a point inside a triangle interpolates its vertices).
+  struct VertexPixel {
+    float u = 0.0f, v = 0.0f;  // level 0 pixel
+    float incidence = 0.0f;    // radians off the optical axis (seed 000 Eq. 4)
+  };
+  int num_cameras = 0;
+  // [vertex * num_cameras + camera]; meaningful where fov_mask has the camera's bit.
+  std::vector<VertexPixel> pixels;
+  const VertexPixel& Pixel(std::uint32_t vertex, int camera) const {
+    return pixels[static_cast<size_t>(vertex) * num_cameras + camera];
+  }
+
   std::vector<CameraMask> fov_mask;     // per vertex: camera images it (conventional mode)
   std::vector<CameraMask> static_mask;  // fov_mask minus what the fixed links hide
   std::vector<Eigen::Vector3f> camera_centers;  // upper frame

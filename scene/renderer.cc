@@ -77,7 +77,11 @@ using Mips = std::vector<std::array<cv::Mat, FrameState::kMipLevels>>;
 
 // Mip level for a footprint of `f` level-0 pixels per output pixel: the coarsest whose
 // pixels are not larger than the footprint, so nothing gets blurrier than the view itself.
-inline int MipLevel(float f) { return f < 2.0f ? 0 : (f < 4.0f || FrameState::kMipLevels < 3) ? 1 : 2; }
+// From the squared footprint (camera pixels per view pixel, squared): level 0 below 2 px,
+// level 1 below 4 px, else level 2.
+inline int MipLevel(float f2) { return f2 < 4.0f ? 0 : (f2 < 16.0f || FrameState::kMipLevels < 3) ? 1 : 2; }
+// Rounds a non-negative value to the nearest integer (ties up), without lround's call.
+inline int RoundNonNegative(float x) { return static_cast<int>(x + 0.5f); }
 
 // Seed 000 Eq. 5: `weight_a` (0..256) of the better camera `a`; black when no camera is left.
 inline void BlendPicks(const Mips& mips, const Pick& a, const Pick& b, int weight_a, std::uint8_t* out) {
@@ -164,7 +168,55 @@ void MarkSphereTiles(const std::vector<BoundingSphere>& spheres, const VirtualCa
   }
 }
 
+// The ray (origin `o`, unit direction `d`) against dome triangle `tri`'s plane: distance and
+// Embree's barycentric coordinates (hit = (1 - u - v) p0 + u p1 + v p2), clamped into the
+// triangle for rays that graze its edge. False for a ray parallel to it.
+bool HitTriangle(const DomeMesh& dome, std::uint32_t tri, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float* t,
+                 float* u, float* v) {
+  const std::uint32_t* corner = &dome.indices[3 * static_cast<size_t>(tri)];
+  const Eigen::Vector3f& p0 = dome.positions[corner[0]];
+  const Eigen::Vector3f e1 = dome.positions[corner[1]] - p0, e2 = dome.positions[corner[2]] - p0;
+  const Eigen::Vector3f pvec = d.cross(e2);
+  const float det = e1.dot(pvec);
+  if (std::abs(det) < 1e-12f) return false;
+  const float inv = 1.0f / det;
+  const Eigen::Vector3f tvec = o - p0;
+  const Eigen::Vector3f qvec = tvec.cross(e1);
+  float bu = tvec.dot(pvec) * inv, bv = d.dot(qvec) * inv;
+  *t = std::max(0.0f, e2.dot(qvec) * inv);
+  bu = std::clamp(bu, 0.0f, 1.0f);
+  bv = std::clamp(bv, 0.0f, 1.0f - bu);
+  *u = bu;
+  *v = bv;
+  return true;
+}
+
 }  // namespace
+
+// Rays through pixel centres, in the upper frame and in floats: every path builds its rays
+// here, so that they all see the same ones.
+struct Renderer::PixelRays {
+  PixelRays(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view)
+      : width(view.width), height(view.height), pinhole(view.projection == Projection::kPinhole),
+        focal(pinhole ? static_cast<float>(view.FocalPx()) : 0.0f), mpp(static_cast<float>(view.metres_per_pixel)),
+        cx(0.5f * view.width), cy(0.5f * view.height), rot(upper_from_view.linear().cast<float>()),
+        trans(upper_from_view.translation().cast<float>()) {}
+  void Ray(int x, int y, Eigen::Vector3f* origin, Eigen::Vector3f* dir) const {
+    const float u = static_cast<float>(x) + 0.5f - cx, v = static_cast<float>(y) + 0.5f - cy;
+    if (pinhole) {
+      *origin = trans;
+      *dir = (rot * Eigen::Vector3f(u, v, focal)).normalized();
+    } else {
+      *origin = rot * Eigen::Vector3f(u * mpp, v * mpp, 0.0f) + trans;
+      *dir = rot.col(2);
+    }
+  }
+  int width, height;
+  bool pinhole;
+  float focal, mpp, cx, cy;
+  Eigen::Matrix3f rot;
+  Eigen::Vector3f trans;
+};
 
 // A packet of the 16 rays of one tile, in the upper frame; rays outside the view are invalid.
 struct Renderer::TilePacket {
@@ -172,15 +224,11 @@ struct Renderer::TilePacket {
   alignas(64) int valid[16];  // Embree requires the valid mask aligned like the packet
   Eigen::Vector3f origins[16], dirs[16];
 
-  void Fill(const VirtualCamera& view, const Eigen::Matrix3f& rot, const Eigen::Vector3f& trans, int x0, int y0,
-            const float* tfar = nullptr) {  // per tile pixel, or infinity
+  void Fill(const PixelRays& rays, int x0, int y0, const float* tfar = nullptr) {  // per tile pixel, or infinity
     for (int i = 0; i < 16; ++i) {
       const int x = x0 + i % kTile, y = y0 + i / kTile;
-      valid[i] = (x < view.width && y < view.height) ? -1 : 0;
-      Eigen::Vector3d o_view, d_view;
-      view.RayInView(std::min(x, view.width - 1) + 0.5, std::min(y, view.height - 1) + 0.5, &o_view, &d_view);
-      origins[i] = rot * o_view.cast<float>() + trans;
-      dirs[i] = rot * d_view.cast<float>();
+      valid[i] = (x < rays.width && y < rays.height) ? -1 : 0;
+      rays.Ray(std::min(x, rays.width - 1), std::min(y, rays.height - 1), &origins[i], &dirs[i]);
       rh.ray.org_x[i] = origins[i].x(); rh.ray.org_y[i] = origins[i].y(); rh.ray.org_z[i] = origins[i].z();
       rh.ray.dir_x[i] = dirs[i].x(); rh.ray.dir_y[i] = dirs[i].y(); rh.ray.dir_z[i] = dirs[i].z();
       rh.ray.tnear[i] = 0.0f;
@@ -224,7 +272,10 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
   r->neutral_upper_from_links_ = upper_from_links;
   r->body_scene_ = std::move(fixed_scene);
   for (const LinkScenes& l : r->machine_scenes_->links()) {
-    if (l.visual && r->machine_->links()[l.link_index].fixed_in_upper) r->body_instance_link_.push_back(l.link_index);
+    if (!l.visual || !r->machine_->links()[l.link_index].fixed_in_upper) continue;
+    r->body_instance_link_.push_back(l.link_index);
+    const Eigen::Isometry3f upper_from_link = upper_from_links[l.link_index].cast<float>();
+    for (const BoundingSphere& b : l.visual_spheres) r->body_spheres_.push_back({upper_from_link * b.center, b.radius});
   }
   // Eq. 6 in steps of 2^kBlendShift incidence units (0.4 mrad), up to where it reaches 1.
   const double th_units = rig.blend.theta_th_rad * ViewCache::kIncidenceScale;
@@ -233,9 +284,6 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
     if (diff >= th_units) break;
     const float alpha = BlendAlpha(static_cast<float>(diff / ViewCache::kIncidenceScale), static_cast<float>(rig.blend.theta_th_rad));
     r->blend_lut_.push_back(static_cast<std::uint16_t>(std::lround(alpha * 256.0f)));
-  }
-  for (const RigCamera& cam : rig.cameras) {
-    r->cam_from_upper_.push_back(cam.cam_from_upper().matrix().topRows<3>().cast<float>());
   }
   if (auto s = r->device_->TakeError(); !s.ok()) return s;
   return r;
@@ -324,8 +372,8 @@ struct Renderer::TileProjections {
   Projection p[16][kMaxCameras];  // sorted by incidence, then camera
 };
 
-void Renderer::ProjectTile(const int has_point[16], const Eigen::Vector3f points[16], const unsigned prims[16],
-                           TileProjections* out) const {
+void Renderer::ProjectTile(const int has_point[16], const unsigned prims[16], const float bary_u[16],
+                           const float bary_v[16], TileProjections* out) const {
   const int num_cameras = std::min(static_cast<int>(rig_.cameras.size()), kMaxCameras);
   // Where each pixel lands in each camera (NaN: nowhere), for the footprints below.
   float u[16][kMaxCameras], v[16][kMaxCameras];
@@ -333,22 +381,28 @@ void Renderer::ProjectTile(const int has_point[16], const Eigen::Vector3f points
     out->count[i] = 0;
     for (int c = 0; c < num_cameras; ++c) u[i][c] = std::numeric_limits<float>::quiet_NaN();
     if (!has_point[i]) continue;
+    // A camera images the hit when it images all three corners; the hit's pixel and incidence
+    // interpolate theirs with the hit's barycentric coordinates. Triangles are small enough
+    // (a few camera pixels) for the lens's curvature across one not to show.
     const CameraMask in_view = fov_triangle_mask_[prims[i]];
+    const std::uint32_t* corner = &dome_.indices[3 * static_cast<size_t>(prims[i])];
+    const float w1 = bary_u[i], w2 = bary_v[i], w0 = 1.0f - w1 - w2;
     for (int c = 0; c < num_cameras; ++c) {
       if (!(in_view & (1u << c))) continue;
-      Eigen::Vector2d px;
-      float theta;
-      if (!ProjectDomePoint(c, points[i], &px, &theta)) continue;
-      u[i][c] = static_cast<float>(px.x());
-      v[i][c] = static_cast<float>(px.y());
+      const DomeCameraMap::VertexPixel& a = map_.Pixel(corner[0], c);
+      const DomeCameraMap::VertexPixel& b = map_.Pixel(corner[1], c);
+      const DomeCameraMap::VertexPixel& d = map_.Pixel(corner[2], c);
+      u[i][c] = w0 * a.u + w1 * b.u + w2 * d.u;
+      v[i][c] = w0 * a.v + w1 * b.v + w2 * d.v;
+      const float theta = w0 * a.incidence + w1 * b.incidence + w2 * d.incidence;
       TileProjections::Projection& p = out->p[i][out->count[i]++];
-      p = {c, u[i][c], v[i][c], static_cast<int>(std::lround(std::clamp(theta, 0.0f, 3.2f) * ViewCache::kIncidenceScale)), 0};
+      p = {c, u[i][c], v[i][c], static_cast<int>(std::clamp(theta, 0.0f, 3.2f) * ViewCache::kIncidenceScale + 0.5f), 0};
       // Insertion sort: at most kMaxCameras entries.
       for (int j = out->count[i] - 1; j > 0; --j) {
-        auto& a = out->p[i][j - 1];
-        auto& b = out->p[i][j];
-        if (std::tie(b.incidence, b.camera) >= std::tie(a.incidence, a.camera)) break;
-        std::swap(a, b);
+        auto& x = out->p[i][j - 1];
+        auto& y = out->p[i][j];
+        if (std::tie(y.incidence, y.camera) >= std::tie(x.incidence, x.camera)) break;
+        std::swap(x, y);
       }
     }
   }
@@ -360,42 +414,43 @@ void Renderer::ProjectTile(const int has_point[16], const Eigen::Vector3f points
     const int ny = iy + 1 < kTile ? i + kTile : i - kTile;
     for (int k = 0; k < out->count[i]; ++k) {
       TileProjections::Projection& p = out->p[i][k];
-      float f = 0.0f;
+      float f2 = 0.0f;
       for (int n : {nx, ny}) {
         if (std::isnan(u[n][p.camera])) continue;
-        f = std::max(f, std::hypot(u[n][p.camera] - p.u, v[n][p.camera] - p.v));
+        const float du = u[n][p.camera] - p.u, dv = v[n][p.camera] - p.v;
+        f2 = std::max(f2, du * du + dv * dv);
       }
-      p.level = MipLevel(f);
+      p.level = MipLevel(f2);
     }
   }
 }
 
 struct Renderer::DomeTile {
   int has_point[16];
-  Eigen::Vector3f points[16];
   unsigned prims[16];
+  float bary_u[16], bary_v[16];  // Embree's: hit = (1 - u - v) p0 + u p1 + v p2
   float t[16];  // ray distance to the dome (infinity: no hit)
   TileProjections proj;
 };
 
-void Renderer::TraceDomeTile(const VirtualCamera& view, const Eigen::Matrix3f& rot, const Eigen::Vector3f& trans, int x0,
-                             int y0, RTCIntersectContext* context, TilePacket* packet, DomeTile* out) const {
-  packet->Fill(view, rot, trans, x0, y0);
+void Renderer::TraceDomeTile(const PixelRays& rays, int x0, int y0, RTCIntersectContext* context, TilePacket* packet,
+                             DomeTile* out) const {
+  packet->Fill(rays, x0, y0);
   rtcInitIntersectContext(context);
   rtcIntersect16(packet->valid, dome_scene_.get(), context, &packet->rh);
   for (int i = 0; i < 16; ++i) {
     out->has_point[i] = packet->rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
     out->t[i] = packet->rh.ray.tfar[i];
     out->prims[i] = packet->rh.hit.primID[i];
-    out->points[i] = packet->origins[i] + out->t[i] * packet->dirs[i];
+    out->bary_u[i] = packet->rh.hit.u[i];
+    out->bary_v[i] = packet->rh.hit.v[i];
   }
-  ProjectTile(out->has_point, out->points, out->prims, &out->proj);
+  ProjectTile(out->has_point, out->prims, out->bary_u, out->bary_v, &out->proj);
 }
 
 void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view,
                             const VirtualCamera& view, const RenderOptions& options, cv::Mat* rgb) const {
-  const Eigen::Matrix3f rot = upper_from_view.linear().cast<float>();
-  const Eigen::Vector3f trans = upper_from_view.translation().cast<float>();
+  const PixelRays rays(view, upper_from_view);
   const CameraMask* tri_mask =
       (options.mode == RenderMode::kProposed ? frame.triangle_mask : fov_triangle_mask_).data();
   const bool draw_machine = options.arm != ArmStyle::kHidden;
@@ -449,7 +504,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
-        TraceDomeTile(view, rot, trans, x0, y0, &context, &packet, &dome);
+        TraceDomeTile(rays, x0, y0, &context, &packet, &dome);
 
         // The two allowed cameras with the smallest incidence angles (Eq. 4-6).
         auto shade_dome = [&](int i, std::uint8_t* out) {
@@ -460,7 +515,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
             for (int k = 0; k < dome.proj.count[i] && n < 2; ++k) {
               const TileProjections::Projection& p = dome.proj.p[i][k];
               if (!(allowed & (1u << p.camera))) continue;
-              picks[n++] = {p.camera, static_cast<int>(std::lround(p.u * 16.0f)), static_cast<int>(std::lround(p.v * 16.0f)),
+              picks[n++] = {p.camera, RoundNonNegative(p.u * 16.0f), RoundNonNegative(p.v * 16.0f),
                             p.incidence, p.level};
             }
           }
@@ -470,7 +525,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
         const bool machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
         if (machine_tile) {
           // Only machine hits in front of the dome count.
-          packet.Fill(view, rot, trans, x0, y0, dome.t);
+          packet.Fill(rays, x0, y0, dome.t);
           rtcInitIntersectContext(&context);
           rtcIntersect16(packet.valid, frame.machine_scene.get(), &context, &packet.rh);
         }
@@ -501,8 +556,7 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
                             cv::Mat* rgb) const {
   const VirtualCamera& view = cache->view;
   const Eigen::Isometry3d upper_from_view(cache->upper_from_view);
-  const Eigen::Matrix3f rot = upper_from_view.linear().cast<float>();
-  const Eigen::Vector3f trans = upper_from_view.translation().cast<float>();
+  const PixelRays rays(view, upper_from_view);
   const CameraMask* tri_mask =
       (options.mode == RenderMode::kProposed ? frame.triangle_mask : fov_triangle_mask_).data();
   const bool draw_machine = options.arm != ArmStyle::kHidden;
@@ -571,7 +625,7 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
           const int x = std::min(x0 + i % kTile, view.width - 1), y = std::min(y0 + i / kTile, view.height - 1);
           tfar[i] = cache->body_depth[static_cast<size_t>(y) * view.width + x];
         }
-        packet.Fill(view, rot, trans, x0, y0, tfar);
+        packet.Fill(rays, x0, y0, tfar);
         rtcInitIntersectContext(&context);
         rtcIntersect16(packet.valid, frame.moving_scene.get(), &context, &packet.rh);
         const RTCHit16& hit = packet.rh.hit;
@@ -603,14 +657,6 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
   });
 }
 
-bool Renderer::ProjectDomePoint(int c, const Eigen::Vector3f& p, Eigen::Vector2d* pixel, float* incidence) const {
-  const Eigen::Vector3f q = cam_from_upper_[c].leftCols<3>() * p + cam_from_upper_[c].col(3);
-  const calib::CameraModel& model = rig_.cameras[c].model;
-  if (!model.ImgFromCam(q.cast<double>(), pixel) || !model.InImage(*pixel)) return false;
-  *incidence = std::atan2(std::sqrt(q.x() * q.x() + q.y() * q.y()), q.z());
-  return true;
-}
-
 bool ViewCache::Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_from_v) const {
   return v.width == view.width && v.height == view.height && v.projection == view.projection &&
          v.horizontal_fov_deg == view.horizontal_fov_deg && v.metres_per_pixel == view.metres_per_pixel &&
@@ -634,10 +680,16 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
   cache->dome.assign(n, ViewCache::DomePixel{});
   cache->body_rgb.assign(n, 0);
   cache->body_depth.assign(n, std::numeric_limits<float>::infinity());
-  const Eigen::Matrix3f rot = upper_from_view.linear().cast<float>();
-  const Eigen::Vector3f trans = upper_from_view.translation().cast<float>();
+  const PixelRays rays(view, upper_from_view);
+  const Eigen::Isometry3f view_from_upper = upper_from_view.inverse().cast<float>();
+  // Which triangle each pixel sees, drawn rather than traced; the ray through the pixel's
+  // centre then gives the hit on that triangle exactly as a traced ray would.
+  cache->raster.Draw(dome_, view, view_from_upper);
   const int tiles_x = (view.width + kTile - 1) / kTile;
   const int tiles_y = (view.height + kTile - 1) / kTile;
+  // The fixed body is traced only where its bounding spheres can be.
+  cache->tile_moving.assign(static_cast<size_t>(tiles_x) * tiles_y, 0);
+  MarkSphereTiles(body_spheres_, view, view_from_upper, tiles_x, tiles_y, &cache->tile_moving);
   tbb::parallel_for(tbb::blocked_range<int>(0, tiles_y, 1), [&](const tbb::blocked_range<int>& tile_rows) {
     RTCIntersectContext context;
     TilePacket packet;
@@ -645,9 +697,21 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
     for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
-        TraceDomeTile(view, rot, trans, x0, y0, &context, &packet, &dome);
         for (int i = 0; i < 16; ++i) {
-          if (!packet.valid[i] || !dome.has_point[i]) continue;
+          const int x = x0 + i % kTile, y = y0 + i / kTile;
+          dome.has_point[i] = 0;
+          dome.t[i] = std::numeric_limits<float>::infinity();
+          if (x >= view.width || y >= view.height) continue;
+          const std::uint32_t tri = cache->raster.TriangleAt(x, y);
+          if (tri == DomeRaster::kNoTriangle) continue;
+          Eigen::Vector3f o, d;
+          rays.Ray(x, y, &o, &d);
+          dome.has_point[i] = HitTriangle(dome_, tri, o, d, &dome.t[i], &dome.bary_u[i], &dome.bary_v[i]);
+          dome.prims[i] = tri;
+        }
+        ProjectTile(dome.has_point, dome.prims, dome.bary_u, dome.bary_v, &dome.proj);
+        for (int i = 0; i < 16; ++i) {
+          if (!dome.has_point[i]) continue;
           const size_t pixel = static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile;
           ViewCache::DomePixel& out = cache->dome[pixel];
           out.triangle = dome.prims[i];
@@ -657,12 +721,13 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
             out.cameras = static_cast<std::uint16_t>((out.cameras & ~(0xF << (4 * k))) | (p.camera << (4 * k)));
             out.levels = static_cast<std::uint8_t>(out.levels | (p.level << (2 * k)));
             out.incidence[k] = static_cast<std::uint16_t>(p.incidence);
-            out.uv[2 * k] = static_cast<std::uint16_t>(std::lround(p.u * uv_scale));
-            out.uv[2 * k + 1] = static_cast<std::uint16_t>(std::lround(p.v * uv_scale));
+            out.uv[2 * k] = static_cast<std::uint16_t>(RoundNonNegative(p.u * uv_scale));
+            out.uv[2 * k + 1] = static_cast<std::uint16_t>(RoundNonNegative(p.v * uv_scale));
           }
         }
+        if (!cache->tile_moving[static_cast<size_t>(ty) * tiles_x + tx]) continue;
         // The body fixed in the upper frame does not move in this view: shade it once.
-        packet.Fill(view, rot, trans, x0, y0, dome.t);
+        packet.Fill(rays, x0, y0, dome.t);
         rtcInitIntersectContext(&context);
         rtcIntersect16(packet.valid, body_scene_.get(), &context, &packet.rh);
         const RTCHit16& hit = packet.rh.hit;

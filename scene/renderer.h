@@ -5,9 +5,11 @@
 //  - PrepareFrame (once per sensor frame, shared by every viewer): validate and pose the
 //    machine, build the frame's top-level scenes, run the occlusion pass, keep the images.
 //    The result is immutable and can be read by any number of render threads.
-//  - Render (per viewer): one primary ray per pixel into dome + machine; dome hits are
-//    projected exactly into the two cameras with the smallest incidence angle among those the
-//    mask allows (Eq. 4-6) and bilinearly sampled; machine hits are textured and shaded.
+//  - Render (per viewer): one primary ray per pixel into dome + machine; a dome hit takes its
+//    place in the two cameras with the smallest incidence angle among those the mask allows
+//    (Eq. 4-6) from its triangle's corners (each dome vertex is mapped into every camera once
+//    per rig, like texture coordinates) and is bilinearly sampled there; machine hits are
+//    textured and shaded.
 #pragma once
 
 #include <array>
@@ -19,6 +21,7 @@
 #include "absl/status/statusor.h"
 #include "scene/dome.h"
 #include "scene/dome_camera_map.h"
+#include "scene/dome_raster.h"
 #include "scene/embree_device.h"
 #include "scene/image_io.h"
 #include "scene/machine_model.h"
@@ -69,6 +72,7 @@ struct ViewCache {
   std::vector<std::uint32_t> body_rgb;
   std::vector<float> body_depth;  // ray distance to that hit, +inf elsewhere
   std::vector<std::uint8_t> tile_moving;  // per frame scratch: tiles the moving links can cover
+  DomeRaster raster;                      // scratch of the rebuild: the dome drawn into the view
 
   bool Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_from_v) const;
   size_t Bytes() const;
@@ -126,18 +130,16 @@ class Renderer {
   void RenderCached(const FrameState& frame, const RenderOptions& options, ViewCache* cache, cv::Mat* rgb) const;
   void BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const;
   struct TileProjections;
+  struct PixelRays;
   struct TilePacket;
   struct DomeTile;
   // Traces one tile's 16 rays against the dome (`packet` keeps them) and projects the hits.
-  void TraceDomeTile(const VirtualCamera& view, const Eigen::Matrix3f& rot, const Eigen::Vector3f& trans, int x0, int y0,
-                     RTCIntersectContext* context, TilePacket* packet, DomeTile* out) const;
-  // Projects the dome points of one 4 x 4 tile into every camera that images them and picks
-  // each projection's mip level from its neighbours in the tile.
-  void ProjectTile(const int has_point[16], const Eigen::Vector3f points[16], const unsigned prims[16],
+  void TraceDomeTile(const PixelRays& rays, int x0, int y0, RTCIntersectContext* context, TilePacket* packet,
+                     DomeTile* out) const;
+  // Maps the dome hits of one 4 x 4 tile (triangle and barycentric coordinates) into every
+  // camera that images them and picks each one's mip level from its neighbours in the tile.
+  void ProjectTile(const int has_point[16], const unsigned prims[16], const float bary_u[16], const float bary_v[16],
                    TileProjections* out) const;
-  // Projects dome point `p` (upper frame) into camera `c`: its pixel and incidence angle
-  // (seed 000 Eq. 4). False when the camera does not image it inside its picture.
-  bool ProjectDomePoint(int c, const Eigen::Vector3f& p, Eigen::Vector2d* pixel, float* incidence) const;
   // Textured, shaded colour of a machine hit (0..255), seen along `d` (upper frame).
   Eigen::Vector3f ShadeMachine(int link, const Eigen::Isometry3d& upper_from_link, unsigned prim, float u, float v,
                                const Eigen::Vector3f& ng_link, const Eigen::Vector3f& d) const;
@@ -159,8 +161,8 @@ class Renderer {
   std::vector<CameraMask> fov_triangle_mask_;               // conventional mode, per triangle
   ScenePtr body_scene_;                                     // visual meshes fixed in the upper frame
   std::vector<int> body_instance_link_;
+  std::vector<BoundingSphere> body_spheres_;                // bound the fixed links, upper frame
   std::vector<Eigen::Isometry3d> neutral_upper_from_links_;  // exact for the fixed links
-  std::vector<Eigen::Matrix<float, 3, 4>> cam_from_upper_;  // per camera
   std::vector<Eigen::AlignedBox3f> link_bounds_;            // visual mesh bounds, link frame
   std::vector<std::uint16_t> blend_lut_;
 };

@@ -137,10 +137,15 @@ TEST_F(FidelityTest, ViewCacheRendersWhatTheDirectPathRenders) {
           renderer_->Render(**frame, *view, {mode, arm}, &direct);
           renderer_->Render(**frame, *view, {mode, arm}, &cached, &cache);
           cv::absdiff(direct, cached, diff);
-          double worst = 0.0;
-          cv::minMaxLoc(diff.reshape(1), nullptr, &worst);
-          // Cached projections are rounded to 1/16 px: a level or two at sharp edges.
-          EXPECT_LE(worst, 12.0) << preset << " t=" << t;
+          // Cached projections are rounded to 1/16 px: a level or two at sharp edges. The
+          // cache draws the dome where the direct path traces it: on an edge between two
+          // triangles either may win, and where their camera masks differ (the arm's shadow
+          // border) so may the colour of that one pixel.
+          std::vector<cv::Mat> channels;
+          cv::split(diff, channels);
+          const cv::Mat worst_channel = cv::max(cv::max(channels[0], channels[1]), channels[2]);
+          const int off = cv::countNonZero(worst_channel > 12);
+          EXPECT_LE(off, view->width * view->height / 2000) << preset << " t=" << t;
           EXPECT_LT(cv::mean(diff)[0], 0.3) << preset << " t=" << t;
           EXPECT_TRUE(cache.Matches(*view, view->parent_from_view));
         }

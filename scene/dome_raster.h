@@ -1,0 +1,65 @@
+// Which dome triangle each pixel of a view sees, by rasterising the dome mesh with a depth test.
+//
+// A viewer that moves needs every pixel's dome triangle again each frame. Tracing a ray per
+// pixel through the dome's BVH costs several times more than drawing the dome's triangles: the
+// mesh is fixed, its triangles cover a few pixels each, and the view is a pinhole or an
+// orthographic camera. The result is exactly what a ray per pixel centre would hit (same
+// triangle wherever one triangle is nearest; on a shared edge one of the two, decided by the
+// top-left rule so that no pixel falls between two triangles), and the renderer recovers the
+// hit's distance and barycentric coordinates from the triangle and the pixel's ray.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "scene/dome.h"
+#include "scene/virtual_camera.h"
+
+namespace excaview::scene {
+
+class DomeRaster {
+ public:
+  static constexpr std::uint32_t kNoTriangle = 0xFFFFFFFFu;
+
+  // Draws `dome` (upper frame) as seen by `view`, placed by `view_from_upper`. Both faces of
+  // every triangle count, as for a ray. Reuses its buffers: no allocation once sized.
+  void Draw(const DomeMesh& dome, const VirtualCamera& view, const Eigen::Isometry3f& view_from_upper);
+
+  int width() const { return width_; }
+  int height() const { return height_; }
+  // Per pixel (row-major): the nearest dome triangle whose surface covers the pixel's centre,
+  // or kNoTriangle.
+  const std::vector<std::uint32_t>& triangles() const { return triangle_; }
+  std::uint32_t TriangleAt(int x, int y) const { return triangle_[static_cast<size_t>(y) * width_ + x]; }
+
+ private:
+  // One triangle (or one piece of a clipped one) ready to scan: vertices in 1/256 px, the
+  // depth plane, the pixel rows and columns it can cover.
+  struct Setup {
+    std::int32_t x[3], y[3];
+    float depth_a, depth_b, depth_c;  // nearness(px, py) = a px + b py + c, larger is nearer
+    std::uint32_t triangle;
+    std::int32_t x0, x1, y0, y1;      // inclusive pixel bounds, inside the view
+  };
+  // Adds the triangle with view-space corners `p` (already inside the guard band and in front
+  // of the eye, or clipped so) to setups_.
+  void AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const;
+  // Clips a triangle that crosses the near plane or leaves the guard band and adds its pieces.
+  void AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const;
+  void ScanBand(int band);
+
+  int width_ = 0, height_ = 0;
+  bool pinhole_ = true;
+  float focal_ = 1.0f, metres_per_pixel_ = 1.0f, cx_ = 0.0f, cy_ = 0.0f;
+  std::vector<Eigen::Vector3f> view_positions_;
+  std::vector<std::vector<Setup>> chunk_setups_;  // per chunk of triangles, merged into setups_
+  std::vector<Setup> setups_;
+  std::vector<std::uint32_t> band_start_, band_items_, band_cursor_;  // setups per band of kBandRows rows
+  std::vector<std::uint32_t> triangle_;
+  std::vector<float> nearness_;
+  static constexpr int kBandRows = 16;
+};
+
+}  // namespace excaview::scene

@@ -1,0 +1,146 @@
+// The rasterised dome against a ray traced through every pixel centre with Embree: the same
+// triangle, no pixel left out, for pinhole and orthographic views inside and outside the dome,
+// views that look along the ground and views whose near triangles must be clipped.
+#include <gtest/gtest.h>
+
+#include <set>
+
+#include "scene/dome.h"
+#include "scene/dome_raster.h"
+#include "scene/embree_device.h"
+#include "scene/virtual_camera.h"
+
+namespace excaview::scene {
+namespace {
+
+class DomeRasterTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    auto device = EmbreeDevice::Create();
+    ASSERT_TRUE(device.ok());
+    device_ = *device;
+    DomeOptions o;
+    o.target_vertices = 20000;
+    auto dome = DomeMesh::Build(o);
+    ASSERT_TRUE(dome.ok());
+    dome_ = *dome;
+    scene_ = device_->MakeTriangleScene(dome_.positions, dome_.indices);
+  }
+
+  // Pixels where the raster and the traced ray disagree, and where one of them finds nothing.
+  struct Comparison {
+    int pixels = 0, hits = 0, drawn = 0, different = 0, not_neighbours = 0, raster_only = 0, ray_only = 0;
+  };
+  Comparison Compare(const VirtualCamera& view) {
+    DomeRaster raster;
+    raster.Draw(dome_, view, view.parent_from_view.inverse().cast<float>());
+    EXPECT_EQ(raster.width(), view.width);
+    EXPECT_EQ(raster.height(), view.height);
+    Comparison c;
+    RTCIntersectContext context;
+    for (int y = 0; y < view.height; ++y) {
+      for (int x = 0; x < view.width; ++x) {
+        Eigen::Vector3d o, d;
+        view.RayInView(x + 0.5, y + 0.5, &o, &d);
+        RTCRayHit rh = MakeRayHit((view.parent_from_view * o).cast<float>(), (view.parent_from_view.linear() * d).cast<float>());
+        rtcInitIntersectContext(&context);
+        rtcIntersect1(scene_.get(), &context, &rh);
+        const bool ray_hit = rh.hit.geomID != RTC_INVALID_GEOMETRY_ID;
+        const std::uint32_t drawn = raster.TriangleAt(x, y);
+        const bool raster_hit = drawn != DomeRaster::kNoTriangle;
+        ++c.pixels;
+        c.hits += ray_hit;
+        c.drawn += raster_hit;
+        if (ray_hit && !raster_hit) ++c.ray_only;
+        if (!ray_hit && raster_hit) ++c.raster_only;
+        if (ray_hit && raster_hit && drawn != rh.hit.primID) {
+          ++c.different;
+          // On an edge either neighbour may win, but never a triangle elsewhere.
+          std::set<std::uint32_t> a(&dome_.indices[3 * drawn], &dome_.indices[3 * drawn] + 3);
+          bool shares = false;
+          for (int k = 0; k < 3; ++k) shares |= a.count(dome_.indices[3 * rh.hit.primID + k]) > 0;
+          c.not_neighbours += !shares;
+        }
+      }
+    }
+    return c;
+  }
+
+  std::shared_ptr<EmbreeDevice> device_;
+  DomeMesh dome_;
+  ScenePtr scene_;
+};
+
+TEST_F(DomeRasterTest, PinholeViewsInsideTheDomeSeeWhatRaysSee) {
+  VirtualCamera view;
+  view.width = 320;
+  view.height = 200;
+  view.horizontal_fov_deg = 100;
+  const std::pair<Eigen::Vector3d, Eigen::Vector3d> eyes_and_targets[] = {
+      {{-8, 3, 4}, {2, 0, 0}},        // an orbit view looking down at the machine
+      {{0, 0, 1.5}, {5, 5, 1.4}},     // from the cab, along the ground to the wall
+      {{3, -2, 0.05}, {-3, 2, 0.0}},  // 5 cm above the ground: the ground's triangles reach behind the eye
+      {{0, 0, 20}, {0.1, 0, 0}},      // near the apex, straight down
+  };
+  for (const auto& [eye, target] : eyes_and_targets) {
+    view.parent_from_view = LookAt(eye, target);
+    const Comparison c = Compare(view);
+    SCOPED_TRACE(testing::Message() << "eye " << eye.transpose());
+    EXPECT_EQ(c.drawn, c.pixels);  // inside the dome every pixel sees it
+    EXPECT_EQ(c.ray_only, 0);
+    // Embree's ray-triangle test is not watertight: now and then a ray slips between two
+    // triangles where the raster, in fixed point, leaves no gap.
+    EXPECT_LE(c.raster_only, 1 + c.pixels / 10000);
+    EXPECT_EQ(c.not_neighbours, 0);
+    EXPECT_LE(c.different, c.pixels / 500);  // exact ties on shared edges only
+  }
+}
+
+TEST_F(DomeRasterTest, ViewsFromOutsideFindTheSilhouetteAndBothFaces) {
+  VirtualCamera view;
+  view.width = 240;
+  view.height = 180;
+  view.horizontal_fov_deg = 70;
+  view.parent_from_view = LookAt({-45, 10, 25}, {0, 0, 2});
+  Comparison c = Compare(view);
+  EXPECT_GT(c.hits, c.pixels / 10);        // the dome is in the picture
+  EXPECT_LT(c.hits, c.pixels);             // and so is the sky around it
+  EXPECT_LE(c.ray_only + c.raster_only, c.pixels / 1000);  // silhouette pixels only
+  EXPECT_EQ(c.not_neighbours, 0);
+  EXPECT_LE(c.different, c.pixels / 500);
+
+  // Orthographic, from above the apex: the outside of the wall first, as for a ray.
+  auto top = ViewPreset("birdseye", 200, 200, 0.25);
+  ASSERT_TRUE(top.ok());
+  top->parent_from_view.translation().z() = 30.0;
+  c = Compare(*top);
+  EXPECT_GT(c.hits, c.pixels / 2);
+  EXPECT_LE(c.ray_only + c.raster_only, c.pixels / 1000);
+  EXPECT_EQ(c.not_neighbours, 0);
+  EXPECT_LE(c.different, c.pixels / 500);
+}
+
+TEST_F(DomeRasterTest, OrthographicBirdseyeInsideSeesTheGround) {
+  auto view = ViewPreset("birdseye", 300, 300, 0.05);
+  ASSERT_TRUE(view.ok());
+  const Comparison c = Compare(*view);
+  EXPECT_EQ(c.drawn, c.pixels);
+  EXPECT_EQ(c.ray_only, 0);
+  EXPECT_LE(c.raster_only, 1 + c.pixels / 10000);
+  EXPECT_EQ(c.not_neighbours, 0);
+  EXPECT_LE(c.different, c.pixels / 500);
+}
+
+TEST_F(DomeRasterTest, LookingAwayFromTheDomeDrawsNothing) {
+  VirtualCamera view;
+  view.width = 64;
+  view.height = 48;
+  view.horizontal_fov_deg = 60;
+  view.parent_from_view = LookAt({0, 0, 60}, {0, 0, 100}, Eigen::Vector3d::UnitX());  // above it, looking up
+  const Comparison c = Compare(view);
+  EXPECT_EQ(c.hits, 0);
+  EXPECT_EQ(c.raster_only, 0);
+}
+
+}  // namespace
+}  // namespace excaview::scene
