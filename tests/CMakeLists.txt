@@ -24,6 +24,7 @@ excaview_test_suite(machine LIBS excaview_scene)
 excaview_test_suite(scene LIBS excaview_scene)
 excaview_test_suite(sim LIBS excaview_sim)
 excaview_test_suite(server LIBS excaview_server excaview_sim)
+excaview_test_suite(tools LIBS excaview_view_orbit)
 
 add_test(NAME RenderCli.BadInputIsAClearError
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/render_cli_test.sh
@@ -43,3 +44,10 @@ add_test(NAME ServerCli.BadInputAndALiveDaemon
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/server_cli_test.sh
                  $<TARGET_FILE:excaview-server> $<TARGET_FILE:excaview-view> $<TARGET_FILE:excaview-sim> ${EXCAVIEW_ASSETS_DIR})
 set_tests_properties(ServerCli.BadInputAndALiveDaemon PROPERTIES LABELS cli TIMEOUT 300)
+
+# The interactive window under Xvfb against a real daemon; skipped (77) when no X server can
+# start here.
+add_test(NAME ViewCli.WindowUnderXvfbAndHealth
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/view_window_test.sh
+                 $<TARGET_FILE:excaview-server> $<TARGET_FILE:excaview-view> $<TARGET_FILE:excaview-sim> ${EXCAVIEW_ASSETS_DIR})
+set_tests_properties(ViewCli.WindowUnderXvfbAndHealth PROPERTIES LABELS cli TIMEOUT 300 SKIP_RETURN_CODE 77)

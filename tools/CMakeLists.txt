@@ -25,5 +25,16 @@ add_executable(excaview-server server_main.cc)
 target_link_libraries(excaview-server PRIVATE excaview_server excaview_sim_record excaview_cli_args absl::strings
                       excaview_warnings)
 
-add_executable(excaview-view view_main.cc)
-target_link_libraries(excaview-view PRIVATE excaview_proto excaview_cli_args absl::strings excaview_warnings)
+# excaview-view, the operator's client. Its orbit camera is a library of its own, so that its
+# tests need neither gRPC nor a display. The window is OpenCV's highgui (Qt on Debian); xcb
+# only asks the X server beforehand whether a window can open, because Qt aborts if not.
+add_library(excaview_view_orbit STATIC view_orbit.cc)
+target_include_directories(excaview_view_orbit PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(excaview_view_orbit PRIVATE excaview_warnings)
+
+find_package(OpenCV 4 REQUIRED COMPONENTS highgui imgcodecs imgproc)
+pkg_check_modules(XCB REQUIRED IMPORTED_TARGET xcb)
+add_executable(excaview-view view_main.cc view_window.cc view_health.cc)
+target_link_libraries(excaview-view PRIVATE excaview_proto excaview_cli_args excaview_view_orbit
+                      opencv_highgui opencv_imgcodecs opencv_imgproc PkgConfig::XCB
+                      absl::strings absl::str_format excaview_warnings)

@@ -1,5 +1,6 @@
-// excaview-view: the operator's client. Headless modes write what the daemon streams: one
-// snapshot, or a run of frames into a folder with their metadata.
+// excaview-view: the operator's client. By default a window shows the live stream and steers
+// the view (tools/view_window.h); headless modes write one snapshot or a run of frames with
+// their metadata, and --health answers whether the daemon serves.
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -12,6 +13,8 @@
 #include "absl/strings/str_cat.h"
 #include "excaview/v1/excaview.grpc.pb.h"
 #include "tools/cli_args.h"
+#include "tools/view_health.h"
+#include "tools/view_window.h"
 
 namespace excaview::tools {
 namespace {
@@ -20,6 +23,9 @@ namespace fs = std::filesystem;
 
 constexpr char kUsage[] = R"(excaview-view: view the live stream of an excaview daemon.
 
+  excaview-view [--server HOST:PORT] [view options]
+                             a window with the live stream, steered with mouse and keys
+                             (needs an X display; see the controls below)
   --server HOST:PORT         the daemon (default 127.0.0.1:50051)
   --snapshot FILE.jpg        write one frame of the newest state and exit
   --record DIR               write streamed frames as DIR/frame_000001.jpg ... and
@@ -27,8 +33,12 @@ constexpr char kUsage[] = R"(excaview-view: view the live stream of an excaview 
     --frames N               stop after N frames (default 30)
     --duration S             or after S seconds
   --wait S                   how long to wait for the daemon's first frame (default 30)
+  --health                   exit 0 when the daemon answers SERVING to grpc.health.v1
+                             Check (service ""), 1 otherwise; gives up after --wait S
+                             (default 5 here)
 
-View (defaults: the daemon's, bird's-eye 1280x720):
+View (defaults: the daemon's, bird's-eye 1280x720; the window starts with it and `r`
+returns to it):
   --view PRESET              birdseye, rear, left, right, front-high, operator
   --pose x,y,z,roll,pitch,yaw  explicit pinhole view in the base frame (m, rad)
   --fov DEG                  horizontal field of view
@@ -39,7 +49,6 @@ View (defaults: the daemon's, bird's-eye 1280x720):
   --quality Q                JPEG quality 1..100
   --max-fps F                frame-rate cap for this viewer
 
-An interactive window is not built yet: use --snapshot or --record.
 )";
 
 absl::StatusOr<v1::ViewRequest> BuildRequest(const CliArgs& args) {
@@ -107,31 +116,46 @@ absl::Status FromGrpc(const grpc::Status& s, const std::string& what) {
   return absl::Status(code, absl::StrCat(what, ": ", s.error_message()));
 }
 
+// Retries a daemon that is still starting (or restarting) every second, not with gRPC's
+// backoff of up to 2 min.
+std::shared_ptr<grpc::Channel> Connect(const std::string& server) {
+  grpc::ChannelArguments channel_args;
+  channel_args.SetMaxReceiveMessageSize(-1);
+  channel_args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 500);
+  channel_args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 500);
+  channel_args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 1000);
+  return grpc::CreateCustomChannel(server, grpc::InsecureChannelCredentials(), channel_args);
+}
+
 absl::Status Run(int argc, char** argv) {
   auto args = CliArgs::Parse(argc, argv,
                              {"server", "snapshot", "record", "frames", "duration", "wait", "view", "pose",
                               "fov", "scale", "size", "mode", "arm", "quality", "max-fps"},
-                             {"help"});
+                             {"help", "health"});
   if (!args.ok()) return args.status();
   if (args->Has("help")) {
     std::fputs(kUsage, stdout);
+    std::fputs(kViewWindowControls, stdout);
     return absl::OkStatus();
   }
-  if (args->Has("snapshot") == args->Has("record")) {
-    return absl::InvalidArgumentError("give --snapshot FILE or --record DIR (an interactive window is not built yet)");
+  if (args->Has("snapshot") + args->Has("record") + args->Has("health") > 1) {
+    return absl::InvalidArgumentError("give at most one of --snapshot, --record and --health");
+  }
+  const std::string server = args->Get("server", "127.0.0.1:50051");
+  if (args->Has("health")) {
+    auto timeout_s = args->GetDouble("wait", 5.0);
+    if (!timeout_s.ok()) return timeout_s.status();
+    if (auto s = CheckDaemonHealth(server, *timeout_s); !s.ok()) return s;
+    std::printf("excaview-view: %s is SERVING\n", server.c_str());
+    return absl::OkStatus();
   }
   auto request = BuildRequest(*args);
   if (!request.ok()) return request.status();
+  auto channel = Connect(server);
+  if (!args->Has("snapshot") && !args->Has("record")) return RunViewWindow(server, *request, channel);
+
   auto wait_s = args->GetDouble("wait", 30.0);
   if (!wait_s.ok()) return wait_s.status();
-  const std::string server = args->Get("server", "127.0.0.1:50051");
-  grpc::ChannelArguments channel_args;
-  channel_args.SetMaxReceiveMessageSize(-1);
-  // Retry a daemon that is still starting every second, not with gRPC's backoff of up to 2 min.
-  channel_args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 500);
-  channel_args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 500);
-  channel_args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 1000);
-  auto channel = grpc::CreateCustomChannel(server, grpc::InsecureChannelCredentials(), channel_args);
   auto stub = v1::OperatorView::NewStub(channel);
   const auto deadline = std::chrono::system_clock::now() + std::chrono::duration_cast<std::chrono::system_clock::duration>(
                                                                std::chrono::duration<double>(*wait_s));

@@ -22,7 +22,7 @@ expect_rc 2 "max_viewers must be >= 1" "$server" --config "$tmp/zero.yaml"
 expect_rc 2 "need --sim" "$server" --rig "$rig" --sim-rig "$rig"
 expect_rc 2 "unknown option '--colour'" "$server" --sim --colour red
 expect_rc 1 "cannot listen on 192.0.2.1:50999" "$server" --rig "$rig" --listen 192.0.2.1:50999
-expect_rc 2 "give --snapshot FILE or --record DIR" "$view"
+expect_rc 2 "give --snapshot FILE or --record DIR" env -u DISPLAY "$view"
 expect_rc 2 "unknown view preset 'sideways'" "$view" --snapshot "$tmp/x.jpg" --view sideways
 expect_rc 2 "--arm: solid, ghost or hidden" "$view" --snapshot "$tmp/x.jpg" --arm glass
 expect_rc 1 "no daemon answers at 127.0.0.1:9" "$view" --server 127.0.0.1:9 --wait 0.5 --snapshot "$tmp/x.jpg"
