@@ -40,6 +40,11 @@ add_test(NAME SimCli.RecordBadInputAndSmallRecording
                  $<TARGET_FILE:excaview-sim> ${EXCAVIEW_ASSETS_DIR})
 set_tests_properties(SimCli.RecordBadInputAndSmallRecording PROPERTIES LABELS cli TIMEOUT 120)
 
+add_test(NAME SimCli.ReplayFeedsADaemonOverTheNetwork
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/sim_replay_cli_test.sh
+                 $<TARGET_FILE:excaview-sim> $<TARGET_FILE:excaview-server> $<TARGET_FILE:excaview-view> ${EXCAVIEW_ASSETS_DIR})
+set_tests_properties(SimCli.ReplayFeedsADaemonOverTheNetwork PROPERTIES LABELS cli TIMEOUT 300)
+
 add_test(NAME ServerCli.BadInputAndALiveDaemon
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/server_cli_test.sh
                  $<TARGET_FILE:excaview-server> $<TARGET_FILE:excaview-view> $<TARGET_FILE:excaview-sim> ${EXCAVIEW_ASSETS_DIR})

@@ -12,7 +12,7 @@ add_library(excaview_sim_record STATIC sim_record.cc)
 target_include_directories(excaview_sim_record PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(excaview_sim_record
   PUBLIC excaview_sim excaview_server absl::status absl::statusor
-  PRIVATE absl::strings absl::str_format excaview_warnings)
+  PRIVATE excaview_cli_args absl::strings absl::str_format excaview_warnings)
 
 add_executable(excaview-sim sim_main.cc)
 target_link_libraries(excaview-sim PRIVATE excaview_sim excaview_sim_record excaview_cli_args absl::strings

@@ -16,7 +16,6 @@
 #include "server/replayer.h"
 #include "sim/sim_rig.h"
 #include "tools/cli_args.h"
-#include "tools/progress.h"
 #include "tools/sim_record.h"
 
 namespace excaview::tools {
@@ -44,32 +43,6 @@ constexpr char kUsage[] = R"(excaview-server: the excaview render daemon (gRPC, 
 SIGINT or SIGTERM: stop accepting, end every stream with UNAVAILABLE, exit within 2 s.
 Logs are JSON lines on stderr.
 )";
-
-fs::path CacheDir(const CliArgs& args) {
-  if (args.Has("cache-dir")) return args.Get("cache-dir");
-  if (const char* xdg = std::getenv("XDG_CACHE_HOME"); xdg && *xdg) return fs::path(xdg) / "excaview";
-  if (const char* home = std::getenv("HOME"); home && *home) return fs::path(home) / ".cache" / "excaview";
-  return fs::temp_directory_path() / "excaview-cache";
-}
-
-// The default recording for a rig: rendered once, then reused.
-absl::StatusOr<fs::path> DefaultRecording(const CliArgs& args, const fs::path& rig) {
-  const fs::path dir = CacheDir(args);
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) return absl::InvalidArgumentError(absl::StrCat("cannot create cache folder ", dir.string(), ": ", ec.message()));
-  // The name changes with anything that changes the content.
-  const fs::path path = dir / absl::StrCat("sim-", rig.stem().string(), "-6s-15fps-v1.exvrec");
-  if (fs::exists(path)) return path;
-  std::fprintf(stderr, "excaview-server: rendering the simulated digging cycle once into %s\n", path.c_str());
-  SimRecordOptions options;
-  options.rig = rig;
-  options.output = path;
-  ProgressBar bar("simulating");
-  if (auto s = RecordSimulatedCycle(options, [&](int done, int total) { bar.Update(done, total); }); !s.ok()) return s;
-  bar.Finish();
-  return path;
-}
 
 absl::Status Run(int argc, char** argv) {
   auto args = CliArgs::Parse(argc, argv, {"config", "rig", "listen", "record", "sim-recording", "sim-rig", "cache-dir"},
@@ -99,7 +72,7 @@ absl::Status Run(int argc, char** argv) {
     if (args->Has("sim-recording")) {
       recording = args->Get("sim-recording");
     } else {
-      auto r = DefaultRecording(*args, rig);
+      auto r = DefaultSimRecording(rig, args->Get("cache-dir"), "excaview-server");
       if (!r.ok()) return r.status();
       recording = *r;
     }

@@ -1,13 +1,25 @@
-// excaview-sim: the simulator's command line (rig files, camera images, the site).
+// excaview-sim: the simulator's command line (rig files, camera images, the site, sensor
+// recordings, and a simulated machine that feeds a daemon over the network).
+#include <pthread.h>
+#include <signal.h>
+
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <mutex>
 #include <optional>
+#include <thread>
+#include <utility>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "scene/image_io.h"
+#include "server/log.h"
+#include "server/replayer.h"
 #include "sim/fidelity.h"
 #include "sim/sim_rig.h"
 #include "sim/simulator.h"
@@ -38,9 +50,151 @@ constexpr char kUsage[] = R"(excaview-sim: the ground-truth simulator.
       second (default 15, at most 120) for S seconds (default 6) of the digging cycle from
       time --start (default 0) into the recording FILE (.exvrec, docs/API.md); the default
       rig is the 2048 px one, assets/sim_rig/rig_512.yaml is about 15 times faster
+  excaview-sim replay --server HOST:PORT [--recording FILE | --rig FILE] [--cache-dir DIR]
+      a simulated machine: streams a recording into the daemon at HOST:PORT over the machine
+      API at its recorded rate, in a loop, until SIGINT or SIGTERM (a daemon that is not up
+      yet or restarts is retried every second). Without --recording it replays the default
+      recording of --rig (default the 2048 px rig), as `excaview-server --sim` does: 6 s of
+      the digging cycle at 15 fps, rendered once on first use into DIR (default
+      $XDG_CACHE_HOME/excaview or ~/.cache/excaview; about 4 minutes at 2048 px, 15 s with
+      assets/sim_rig/rig_512.yaml). The daemon must run the recording's rig. Logs are JSON
+      lines on stderr, with the frame counts every 10 s.
   excaview-sim describe-site
       prints the site (cloth, pit, obstacles) as JSON
 )";
+
+// SIGINT and SIGTERM, taken by one watcher thread: they are blocked in every thread started
+// after this, so that a stop is seen both while the default recording renders (through
+// SimRecordOptions::cancel) and while it is replayed, and no gRPC thread is interrupted.
+class StopSignals {
+ public:
+  StopSignals() {
+    sigemptyset(&signals_);
+    sigaddset(&signals_, SIGINT);
+    sigaddset(&signals_, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &signals_, nullptr);
+    watcher_ = std::thread([this] { Watch(); });
+  }
+  ~StopSignals() {
+    finished_ = true;
+    watcher_.join();
+  }
+  StopSignals(const StopSignals&) = delete;
+  StopSignals& operator=(const StopSignals&) = delete;
+
+  const std::atomic<bool>* requested() const { return &requested_; }
+  // True when a stop was requested within `timeout`.
+  bool WaitFor(std::chrono::milliseconds timeout) {
+    std::unique_lock<std::mutex> lock(mu_);
+    return cv_.wait_for(lock, timeout, [this] { return requested_.load(); });
+  }
+  const char* name() const { return signal_ == SIGINT ? "SIGINT" : "SIGTERM"; }
+
+ private:
+  void Watch() {
+    // sigtimedwait rather than sigwait, so that the destructor can end this thread when the
+    // command ends without a signal.
+    while (!finished_) {
+      const timespec poll{0, 100'000'000};
+      const int sig = sigtimedwait(&signals_, nullptr, &poll);
+      if (sig == SIGINT || sig == SIGTERM) {
+        {
+          std::lock_guard<std::mutex> lock(mu_);
+          signal_ = sig;
+          requested_ = true;
+        }
+        cv_.notify_all();
+        return;
+      }
+    }
+  }
+
+  sigset_t signals_;
+  std::thread watcher_;
+  std::atomic<bool> finished_{false};
+  std::atomic<bool> requested_{false};
+  int signal_ = 0;
+  std::mutex mu_;
+  std::condition_variable cv_;
+};
+
+absl::Status Replay(const CliArgs& args) {
+  for (const char* name : {"size", "o", "time", "scale", "start", "duration", "fps", "quality", "description", "no-machine"}) {
+    if (args.Has(name)) return absl::InvalidArgumentError(absl::StrCat("replay: --", name, " does not apply (see --help)"));
+  }
+  if (!args.positional().empty()) {
+    return absl::InvalidArgumentError(absl::StrCat("replay: unexpected argument '", args.positional().front(), "'"));
+  }
+  const std::string target = args.Get("server");
+  if (target.empty()) return absl::InvalidArgumentError("replay: --server HOST:PORT is required (the daemon to feed)");
+  // gRPC would accept a target without a port and fail later with a less helpful message.
+  if (const size_t colon = target.rfind(':'); colon == std::string::npos || colon == 0 || colon + 1 == target.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("replay: --server must be HOST:PORT, got '", target, "'"));
+  }
+  if (args.Has("recording") && (args.Has("rig") || args.Has("cache-dir"))) {
+    return absl::InvalidArgumentError(
+        "replay: --recording replays that file (its header holds the rig); --rig and --cache-dir choose the default "
+        "recording instead");
+  }
+  fs::path recording = args.Get("recording");
+  const fs::path rig = args.Get("rig", (sim::DefaultAssetsDir() / "sim_rig" / "rig.yaml").string());
+  // A cached recording is found by the rig's name alone: check the file before trusting it.
+  std::error_code ec;
+  if (recording.empty() && !fs::is_regular_file(rig, ec)) {
+    return absl::NotFoundError(absl::StrCat("rig file not found: ", rig.string()));
+  }
+
+  StopSignals stop;
+  if (recording.empty()) {
+    auto r = DefaultSimRecording(rig, args.Get("cache-dir"), "excaview-sim", stop.requested());
+    if (!r.ok()) {
+      if (absl::IsCancelled(r.status())) {
+        std::fprintf(stderr, "excaview-sim: %s: stopped before the recording was complete\n", stop.name());
+        return absl::OkStatus();
+      }
+      return r.status();
+    }
+    recording = *r;
+  }
+
+  server::ReplayOptions options;
+  options.recording = recording;
+  options.target = target;
+  auto replayer = server::Replayer::Start(options);
+  if (!replayer.ok()) return replayer.status();
+  const server::ReplayCounters& counters = (*replayer)->counters();
+  server::Log(server::LogLevel::kInfo, "replay",
+              {{"event", "replaying"}, {"recording", recording.string()}, {"server", target}});
+  std::fprintf(stderr, "excaview-sim: replaying %s into %s in a loop; SIGINT or SIGTERM stops\n", recording.c_str(),
+               target.c_str());
+
+  std::uint64_t rejected_before = 0;
+  while (!stop.WaitFor(std::chrono::seconds(10))) {
+    const std::uint64_t rejected = counters.acks_rejected;
+    std::vector<std::pair<std::string, std::string>> fields = {
+        {"event", "progress"},
+        {"frames_sent", std::to_string(counters.frames_sent)},
+        {"acks_accepted", std::to_string(counters.acks_accepted)},
+        {"acks_rejected", std::to_string(rejected)},
+        {"loops", std::to_string(counters.loops)}};
+    if (const absl::Status s = (*replayer)->status(); !s.ok()) fields.emplace_back("stream", std::string(s.message()));
+    // Rejections mean a daemon on another rig, or a broken recording: say so where it shows.
+    const bool rejecting = rejected > rejected_before;
+    if (rejecting) {
+      fields.emplace_back("hint", "the daemon rejects frames: it must run the recording's rig; its log names each part");
+    }
+    server::Log(rejecting ? server::LogLevel::kWarning : server::LogLevel::kInfo, "replay", fields);
+    rejected_before = rejected;
+  }
+  server::Log(server::LogLevel::kInfo, "replay", {{"event", "signal"}, {"signal", stop.name()}});
+  (*replayer)->Stop();
+  std::fprintf(stderr, "excaview-sim: stopped by %s: %ju frames sent, %ju accepted, %ju rejected, %ju loops\n",
+               stop.name(), static_cast<std::uintmax_t>(counters.frames_sent.load()),
+               static_cast<std::uintmax_t>(counters.acks_accepted.load()),
+               static_cast<std::uintmax_t>(counters.acks_rejected.load()),
+               static_cast<std::uintmax_t>(counters.loops.load()));
+  return absl::OkStatus();
+}
 
 absl::Status Record(const CliArgs& args) {
   SimRecordOptions options;
@@ -93,7 +247,8 @@ absl::Status Run(int argc, char** argv) {
   }
   const std::string command = argv[1];
   auto parsed = CliArgs::Parse(argc - 1, argv + 1,
-                               {"size", "o", "time", "rig", "scale", "start", "duration", "fps", "quality", "description"},
+                               {"size", "o", "time", "rig", "scale", "start", "duration", "fps", "quality", "description",
+                                "server", "recording", "cache-dir"},
                                {"no-machine"});
   if (!parsed.ok()) return parsed.status();
   const CliArgs& args = *parsed;
@@ -176,8 +331,9 @@ absl::Status Run(int argc, char** argv) {
     return absl::OkStatus();
   }
   if (command == "record") return Record(args);
+  if (command == "replay") return Replay(args);
   return absl::InvalidArgumentError(
-      absl::StrCat("unknown command '", command, "' (write-rig, cameras, fidelity, record, describe-site)"));
+      absl::StrCat("unknown command '", command, "' (write-rig, cameras, fidelity, record, replay, describe-site)"));
 }
 
 }  // namespace

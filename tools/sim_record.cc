@@ -1,11 +1,16 @@
 #include "tools/sim_record.h"
 
+#include <fcntl.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
+#include <cstdlib>
 #include <system_error>
+#include <thread>
 #include <vector>
 
 #include <tbb/enumerable_thread_specific.h>
@@ -17,6 +22,7 @@
 #include "server/recording.h"
 #include "server/rig_proto.h"
 #include "sim/sim_rig.h"
+#include "tools/progress.h"
 
 namespace excaview::tools {
 namespace {
@@ -84,6 +90,44 @@ class PartialFile {
   bool kept_ = false;
 };
 
+// An exclusive flock on a file beside the recording, so that processes sharing the cache
+// folder render each recording once. The kernel drops the lock when its holder dies, so a
+// killed renderer never blocks the next one.
+class RenderLock {
+ public:
+  static absl::StatusOr<std::unique_ptr<RenderLock>> Acquire(const fs::path& path, const std::string& program,
+                                                             const std::atomic<bool>* cancel) {
+    const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    if (fd < 0) {
+      return absl::InvalidArgumentError(absl::StrCat("cannot create ", path.string(), " in the cache folder: ",
+                                                     std::generic_category().message(errno)));
+    }
+    std::unique_ptr<RenderLock> lock(new RenderLock(fd));
+    bool told = false;
+    // Polled rather than blocking, so that a stop request is honoured while waiting.
+    while (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+      if (errno != EWOULDBLOCK && errno != EINTR) {
+        return absl::InternalError(absl::StrCat("cannot lock ", path.string(), ": ", std::generic_category().message(errno)));
+      }
+      if (cancel != nullptr && cancel->load()) return absl::CancelledError("stopped while waiting for the cache");
+      if (!told) {
+        std::fprintf(stderr, "%s: another process is rendering into the cache; waiting for it (%s)\n", program.c_str(),
+                     path.c_str());
+        told = true;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(250));
+    }
+    return lock;
+  }
+  ~RenderLock() { ::close(fd_); }  // closing releases the lock
+  RenderLock(const RenderLock&) = delete;
+  RenderLock& operator=(const RenderLock&) = delete;
+
+ private:
+  explicit RenderLock(int fd) : fd_(fd) {}
+  int fd_;
+};
+
 }  // namespace
 
 absl::StatusOr<LoadedSimulator> LoadSimulator(const fs::path& rig_path) {
@@ -135,6 +179,10 @@ absl::Status RecordSimulatedCycle(const SimRecordOptions& options, std::function
   std::vector<absl::Status> encoded(cameras);
   if (progress) progress(0, total);
   for (int i = 0; i < total; ++i) {
+    if (options.cancel != nullptr && options.cancel->load()) {
+      return absl::CancelledError(absl::StrCat("recording of ", options.output.string(), " stopped after ", i, " of ",
+                                               total, " frames"));
+    }
     const double t = options.start_s + i / options.fps;
     const scene::JointAngles angles = sim::DiggingCycle::At(t);
     auto images = simulator.RenderCameras(angles, sim::MachineVisibility::kVisible);
@@ -173,6 +221,38 @@ absl::Status RecordSimulatedCycle(const SimRecordOptions& options, std::function
                                             ec.message(), " (the recording in ", partial.string(), " is complete)"));
   }
   return absl::OkStatus();
+}
+
+fs::path SimCacheDir(const fs::path& cache_dir) {
+  if (!cache_dir.empty()) return cache_dir;
+  if (const char* xdg = std::getenv("XDG_CACHE_HOME"); xdg && *xdg) return fs::path(xdg) / "excaview";
+  if (const char* home = std::getenv("HOME"); home && *home) return fs::path(home) / ".cache" / "excaview";
+  return fs::temp_directory_path() / "excaview-cache";
+}
+
+absl::StatusOr<fs::path> DefaultSimRecording(const fs::path& rig, const fs::path& cache_dir, const std::string& program,
+                                             const std::atomic<bool>* cancel) {
+  const fs::path dir = SimCacheDir(cache_dir);
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) return absl::InvalidArgumentError(absl::StrCat("cannot create cache folder ", dir.string(), ": ", ec.message()));
+  // The name holds the rig file's name, the times and rate (the SimRecordOptions defaults)
+  // and a version raised when the output changes. Not the rig's content: a rig edited in
+  // place keeps its old recording until the file is deleted.
+  const fs::path path = dir / absl::StrCat("sim-", rig.stem().string(), "-6s-15fps-v1.exvrec");
+  if (fs::exists(path)) return path;
+  auto lock = RenderLock::Acquire(fs::path(path.string() + ".lock"), program, cancel);
+  if (!lock.ok()) return lock.status();
+  if (fs::exists(path)) return path;  // rendered by the process we waited for
+  std::fprintf(stderr, "%s: rendering the simulated digging cycle once into %s\n", program.c_str(), path.c_str());
+  SimRecordOptions options;
+  options.rig = rig;
+  options.output = path;
+  options.cancel = cancel;
+  ProgressBar bar("simulating");
+  if (auto s = RecordSimulatedCycle(options, [&](int done, int total) { bar.Update(done, total); }); !s.ok()) return s;
+  bar.Finish();
+  return path;
 }
 
 }  // namespace excaview::tools
