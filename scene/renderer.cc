@@ -84,12 +84,16 @@ inline int MipLevel(float f2) { return f2 < 4.0f ? 0 : (f2 < 16.0f || FrameState
 inline int RoundNonNegative(float x) { return static_cast<int>(x + 0.5f); }
 
 // Seed 000 Eq. 5: `weight_a` (0..256) of the better camera `a`; black when no camera is left.
-inline void BlendPicks(const Mips& mips, const Pick& a, const Pick& b, int weight_a, std::uint8_t* out) {
+// A camera given at reduced size has no finer levels: its picks sample its first level.
+inline void BlendPicks(const Mips& mips, const std::vector<int>& base_level, Pick a, Pick b, int weight_a,
+                       std::uint8_t* out) {
   if (a.camera < 0) {
     out[0] = out[1] = out[2] = 0;
     return;
   }
   const bool both = b.camera >= 0 && weight_a < 256;
+  a.level = std::max(a.level, base_level[a.camera]);
+  if (both) b.level = std::max(b.level, base_level[b.camera]);
   const Taps ta = BilinearTaps(mips[a.camera][a.level], a.u >> a.level, a.v >> a.level);
 #if defined(__SSSE3__) && defined(__SSE4_1__)
   __m128i sum = WeightedSample(ta, both ? weight_a : 256);
@@ -290,16 +294,26 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
 }
 
 absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const JointAngles& angles,
-                                                                         std::vector<cv::Mat> images) const {
+                                                                         std::vector<cv::Mat> images,
+                                                                         CameraMask usable) const {
   if (images.size() != rig_.cameras.size()) {
     return absl::InvalidArgumentError(absl::StrCat("expected ", rig_.cameras.size(), " camera images, got ", images.size()));
   }
+  // Each image at the calibrated size, or at one of its halvings (a decoder that scales down
+  // saves most of its time); the finer levels are then missing.
+  std::vector<int> base_level(images.size(), -1);
   for (size_t c = 0; c < images.size(); ++c) {
     const calib::CameraModel& model = rig_.cameras[c].model;
-    if (images[c].type() != CV_8UC3 || images[c].cols != model.width() || images[c].rows != model.height()) {
+    int w = model.width(), h = model.height();
+    for (int l = 0; l < FrameState::kMipLevels && base_level[c] < 0; ++l, w = (w + 1) / 2, h = (h + 1) / 2) {
+      if (images[c].cols == w && images[c].rows == h) base_level[c] = l;
+    }
+    if (images[c].type() != CV_8UC3 || base_level[c] < 0) {
       return absl::InvalidArgumentError(absl::StrCat("camera '", rig_.cameras[c].id, "': image is ", images[c].cols, "x",
                                                      images[c].rows, " RGB8=", images[c].type() == CV_8UC3,
-                                                     ", calibration expects ", model.width(), "x", model.height()));
+                                                     ", calibration expects ", model.width(), "x", model.height(),
+                                                     " (or a halving of it, down to 1/", 1 << (FrameState::kMipLevels - 1),
+                                                     ")"));
     }
   }
   auto valid = machine_->Validate(angles);
@@ -321,12 +335,21 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const J
   frame->occluder_scene = device_->MakeInstanceScene(machine_scenes_->Instances(frame->upper_from_links, occluder, true));
   frame->occlusion = RunOcclusionPass(map_, frame->occluder_scene.get(),
                                       PosedOccluderSpheres(*machine_scenes_, frame->upper_from_links), &frame->vertex_mask);
+  frame->usable_cameras = usable;
+  const CameraMask all = static_cast<CameraMask>((1u << std::min<size_t>(rig_.cameras.size(), kMaxCameras)) - 1);
+  if ((usable & all) != all) {
+    for (CameraMask& m : frame->vertex_mask) m &= usable;
+    frame->conventional_triangle_mask = fov_triangle_mask_;
+    for (CameraMask& m : frame->conventional_triangle_mask) m &= usable;
+  }
   frame->triangle_mask = TriangleMasks(dome_.indices, frame->vertex_mask);
   frame->images = std::move(images);
   frame->mips.resize(frame->images.size());
+  frame->base_level = std::move(base_level);
   tbb::parallel_for(size_t{0}, frame->images.size(), [&](size_t c) {
-    frame->mips[c][0] = frame->images[c];
-    for (int l = 1; l < FrameState::kMipLevels; ++l) {
+    const int base = frame->base_level[c];
+    frame->mips[c][base] = frame->images[c];
+    for (int l = base + 1; l < FrameState::kMipLevels; ++l) {
       const cv::Mat& finer = frame->mips[c][l - 1];
       // A 2 x 2 box: level l pixel (i, j) covers level 0 pixels [i 2^l, (i+1) 2^l) (exactly for
       // even sizes; an odd size stretches the last pixel by at most half a pixel).
@@ -452,7 +475,10 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
                             const VirtualCamera& view, const RenderOptions& options, cv::Mat* rgb) const {
   const PixelRays rays(view, upper_from_view);
   const CameraMask* tri_mask =
-      (options.mode == RenderMode::kProposed ? frame.triangle_mask : fov_triangle_mask_).data();
+      (options.mode == RenderMode::kProposed        ? frame.triangle_mask
+       : frame.conventional_triangle_mask.empty() ? fov_triangle_mask_
+                                                  : frame.conventional_triangle_mask)
+          .data();
   const bool draw_machine = options.arm != ArmStyle::kHidden;
   const int ghost = static_cast<int>(std::lround(options.ghost_opacity * 256.0f));
 
@@ -519,7 +545,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
                             p.incidence, p.level};
             }
           }
-          BlendPicks(frame.mips, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
+          BlendPicks(frame.mips, frame.base_level, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
         };
 
         const bool machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
@@ -558,7 +584,10 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
   const Eigen::Isometry3d upper_from_view(cache->upper_from_view);
   const PixelRays rays(view, upper_from_view);
   const CameraMask* tri_mask =
-      (options.mode == RenderMode::kProposed ? frame.triangle_mask : fov_triangle_mask_).data();
+      (options.mode == RenderMode::kProposed        ? frame.triangle_mask
+       : frame.conventional_triangle_mask.empty() ? fov_triangle_mask_
+                                                  : frame.conventional_triangle_mask)
+          .data();
   const bool draw_machine = options.arm != ArmStyle::kHidden;
   const int ghost = static_cast<int>(std::lround(options.ghost_opacity * 256.0f));
   const int to16 = 4 - cache->uv_shift;
@@ -588,7 +617,7 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
       picks[n] = {cam, px.uv[2 * k] << to16, px.uv[2 * k + 1] << to16, px.incidence[k], (px.levels >> (2 * k)) & 3};
       if (++n == 2) break;
     }
-    BlendPicks(frame.mips, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
+    BlendPicks(frame.mips, frame.base_level, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
   };
   // What is there without the moving links: the fixed body (already shaded) or the dome.
   auto shade_static = [&](size_t pixel, std::uint8_t* out) {

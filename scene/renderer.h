@@ -90,12 +90,19 @@ struct FrameState {
   ScenePtr occluder_scene;                        // moving hulls, upper frame
   std::vector<CameraMask> vertex_mask;            // proposed per-vertex camera mask
   std::vector<CameraMask> triangle_mask;          // AND of its vertices' masks, per triangle
+  CameraMask usable_cameras = 0xFF;               // as given to PrepareFrame
+  // Conventional mode's per-triangle mask when some camera is not usable (else empty: the
+  // renderer's field-of-view mask).
+  std::vector<CameraMask> conventional_triangle_mask;
   std::vector<BoundingSphere> moving_spheres;     // bound the moving links, upper frame
   std::vector<cv::Mat> images;                    // RGB8 per rig camera
   // Per camera: images[c] and its halvings. A view samples the level whose pixels are about
   // as large as its own footprint: sharper sampling would alias and touch more memory.
   static constexpr int kMipLevels = 3;
   std::vector<std::array<cv::Mat, kMipLevels>> mips;
+  // Per camera: the level its image was given at (0: the calibrated size; l: 1/2^l of it).
+  // Finer levels are empty and views sample this one there.
+  std::vector<int> base_level;
   OcclusionStats occlusion;
 };
 
@@ -106,9 +113,13 @@ class Renderer {
   static absl::StatusOr<std::unique_ptr<Renderer>> Create(const Rig& rig,
                                                           std::shared_ptr<EmbreeDevice> device);
 
-  // `images[c]` belongs to rig camera c, RGB8, at the camera model's resolution.
+  // `images[c]` belongs to rig camera c, RGB8, at the camera model's resolution or at one of
+  // its halvings (1/2, 1/4; rounded up, as a JPEG decoder scales). Cameras whose bit is not in
+  // `usable` (one that fell silent, one that never sent) take part in no blend, in either
+  // mode: the dome shows what the others see there, or black.
   absl::StatusOr<std::shared_ptr<const FrameState>> PrepareFrame(const JointAngles& angles,
-                                                                 std::vector<cv::Mat> images) const;
+                                                                 std::vector<cv::Mat> images,
+                                                                 CameraMask usable = 0xFF) const;
 
   // Renders into `rgb` (resized to the view, RGB8). The view must be valid.
   // With `cache` (one per viewer), dome hits and camera projections are reused across frames

@@ -50,13 +50,17 @@ absl::StatusOr<DaemonOptions> ReadDaemonConfig(const std::filesystem::path& path
   }
   DaemonOptions options;
   if (root.IsNull()) return options;
-  if (auto s = CheckKeys(path, root, {"listen", "rig", "record", "limits", "stale_after_s"}, "the config"); !s.ok()) return s;
+  if (auto s = CheckKeys(path, root, {"listen", "rig", "record", "limits", "stale_after_s", "decode_scale"}, "the config"); !s.ok()) return s;
   const std::filesystem::path dir = path.parent_path();
   std::string rig, record;
   if (auto s = Get(path, root, "listen", &options.listen); !s.ok()) return s;
   if (auto s = Get(path, root, "rig", &rig); !s.ok()) return s;
   if (auto s = Get(path, root, "record", &record); !s.ok()) return s;
   if (auto s = Get(path, root, "stale_after_s", &options.stale_after_s); !s.ok()) return s;
+  if (auto s = Get(path, root, "decode_scale", &options.decode_scale); !s.ok()) return s;
+  if (options.decode_scale != 1 && options.decode_scale != 2 && options.decode_scale != 4) {
+    return absl::InvalidArgumentError(absl::StrCat(Where(path, root["decode_scale"]), ": decode_scale must be 1, 2 or 4"));
+  }
   if (!rig.empty()) options.rig_path = std::filesystem::path(rig).is_absolute() ? std::filesystem::path(rig) : dir / rig;
   if (!record.empty()) options.record_path = std::filesystem::path(record).is_absolute() ? std::filesystem::path(record) : dir / record;
   if (!(options.stale_after_s > 0.0 && std::isfinite(options.stale_after_s))) {

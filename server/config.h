@@ -11,6 +11,7 @@
 //     max_message_mb: 64            # one SensorFrame
 //     max_image_mb: 16              # one JPEG
 //   stale_after_s: 0.25             # a camera silent this long is reported stale
+//   decode_scale: 1                 # decode camera JPEGs at 1/1, 1/2 or 1/4 size
 #pragma once
 
 #include <filesystem>

@@ -437,7 +437,7 @@ absl::StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& optio
   d->renderer_ = *std::move(renderer);
   d->rig_proto_ = RigToProto(d->renderer_->rig(), d->renderer_->machine(), options.max_message_bytes, options.max_image_bytes);
   d->ingest_ = std::make_unique<SensorIngest>(d->renderer_->rig(), d->renderer_->machine(), options.max_image_bytes);
-  d->pipeline_ = std::make_unique<Pipeline>(*d->renderer_, *d->ingest_);
+  d->pipeline_ = std::make_unique<Pipeline>(*d->renderer_, *d->ingest_, options.decode_scale, options.stale_after_s);
 
   if (!options.record_path.empty()) {
     v1::RecordingHeader header;

@@ -41,6 +41,11 @@ struct DaemonOptions {
   std::int64_t max_image_bytes = kDefaultMaxImageBytes;
   // When set, every accepted machine message is appended to this recording.
   std::filesystem::path record_path;
+  // Camera JPEGs are decoded at 1/decode_scale of their size (1, 2 or 4; TurboJPEG scales in
+  // its inverse DCT). Four 2048 x 2048 cameras at 15 Hz take about two cores to decode at full
+  // size and a third of that at 1/2; views then sample the halved image where they would
+  // have sampled the full one, which shows only in views that magnify the camera images.
+  int decode_scale = 1;
 };
 
 class Daemon {

@@ -9,7 +9,9 @@
 
 namespace excaview::server {
 
-Pipeline::Pipeline(const scene::Renderer& renderer, SensorIngest& ingest) : renderer_(renderer), ingest_(ingest) {
+Pipeline::Pipeline(const scene::Renderer& renderer, SensorIngest& ingest, int decode_scale, double stale_after_s)
+    : renderer_(renderer), decode_scale_(decode_scale), stale_us_(static_cast<std::int64_t>(stale_after_s * 1e6)),
+      ingest_(ingest) {
   const auto& cameras = renderer.rig().cameras;
   for (const scene::RigCamera& cam : cameras) {
     // Until a camera sends its first image its part of the dome is black.
@@ -66,7 +68,7 @@ void Pipeline::Run() {
       thread_local scene::JpegCodec codec;
       const int c = todo[k];
       const std::string& jpeg = *snap->cameras[c].jpeg;
-      auto rgb = codec.Decode(reinterpret_cast<const std::uint8_t*>(jpeg.data()), jpeg.size());
+      auto rgb = codec.Decode(reinterpret_cast<const std::uint8_t*>(jpeg.data()), jpeg.size(), decode_scale_);
       if (!rgb.ok()) {
         errors[k] = rgb.status();
         return;
@@ -88,7 +90,13 @@ void Pipeline::Run() {
 
     // cv::Mat headers share pixels: the frame keeps these buffers alive after images_ moves
     // on to newer decodes (Decode allocates fresh ones).
-    auto frame = renderer_.PrepareFrame(snap->joints, images_);
+    scene::CameraMask usable = 0;
+    for (size_t c = 0; c < images_.size() && c < static_cast<size_t>(scene::kMaxCameras); ++c) {
+      const bool live = snap->cameras[c].jpeg && decoded_from_[c] == snap->cameras[c].jpeg && image_capture_[c] != 0 &&
+                        snap->received_unix_us - snap->cameras[c].received_unix_us <= stale_us_;
+      if (live) usable |= static_cast<scene::CameraMask>(1u << c);
+    }
+    auto frame = renderer_.PrepareFrame(snap->joints, images_, usable);
     if (!frame.ok()) {
       Log(LogLevel::kError, "pipeline", {{"error", std::string(frame.status().message())}});
       continue;

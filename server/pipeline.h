@@ -33,7 +33,11 @@ struct PreparedState {
 
 class Pipeline {
  public:
-  Pipeline(const scene::Renderer& renderer, SensorIngest& ingest);
+  // Camera images are decoded at 1/decode_scale of their size (1, 2 or 4). A camera whose
+  // newest image arrived more than `stale_after_s` before the machine's newest message (it
+  // fell silent while the others kept sending), or that never sent one, is left out of the
+  // state's blends (scene::Renderer::PrepareFrame's `usable`).
+  Pipeline(const scene::Renderer& renderer, SensorIngest& ingest, int decode_scale = 1, double stale_after_s = 0.25);
   ~Pipeline();
   void Start();
   void Stop();
@@ -50,6 +54,8 @@ class Pipeline {
   void Run();
 
   const scene::Renderer& renderer_;
+  const int decode_scale_;
+  const std::int64_t stale_us_;
   SensorIngest& ingest_;
   std::thread thread_;
   std::atomic<bool> stop_{false};

@@ -30,6 +30,9 @@ constexpr char kUsage[] = R"(excaview-server: the excaview render daemon (gRPC, 
   --listen HOST:PORT         address to serve (default 127.0.0.1:50051; 0.0.0.0:PORT for
                              the network)
   --record FILE              record every accepted machine message into FILE (replayable)
+  --decode-scale N           decode camera JPEGs at 1/N size: 1 (default), 2 or 4. Four
+                             2048 x 2048 cameras at 15 Hz need about two cores at 1/1 and a
+                             third of that at 1/2 (docs/PERFORMANCE.md)
 
   --sim                      the built-in simulated excavator: replays a simulated digging
                              cycle into this daemon over the machine API, in a loop
@@ -45,7 +48,7 @@ Logs are JSON lines on stderr.
 )";
 
 absl::Status Run(int argc, char** argv) {
-  auto args = CliArgs::Parse(argc, argv, {"config", "rig", "listen", "record", "sim-recording", "sim-rig", "cache-dir"},
+  auto args = CliArgs::Parse(argc, argv, {"config", "rig", "listen", "record", "decode-scale", "sim-recording", "sim-rig", "cache-dir"},
                              {"sim", "help"});
   if (!args.ok()) return args.status();
   if (args->Has("help")) {
@@ -60,6 +63,11 @@ absl::Status Run(int argc, char** argv) {
   }
   if (args->Has("listen")) options.listen = args->Get("listen");
   if (args->Has("record")) options.record_path = args->Get("record");
+  if (args->Has("decode-scale")) {
+    const std::string n = args->Get("decode-scale");
+    if (n != "1" && n != "2" && n != "4") return absl::InvalidArgumentError("--decode-scale must be 1, 2 or 4");
+    options.decode_scale = std::stoi(n);
+  }
   const bool sim = args->Has("sim");
   if (!sim && (args->Has("sim-recording") || args->Has("sim-rig") || args->Has("cache-dir"))) {
     return absl::InvalidArgumentError("--sim-recording, --sim-rig and --cache-dir need --sim");

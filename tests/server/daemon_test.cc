@@ -4,6 +4,7 @@
 
 #include <fstream>
 #include <future>
+#include <optional>
 #include <thread>
 
 #include <grpcpp/generic/generic_stub.h>
@@ -476,6 +477,79 @@ TEST_F(DaemonTest, BadSensorInputIsRejectedWithAReasonAndViewersCarryOn) {
 
 // A viewer that never reads holds one frame in flight at most: the daemon's memory stays flat
 // while another viewer keeps its rate.
+// A camera that falls silent while the others keep sending is reported stale and left out of
+// the picture: its last image is not painted on as if it were live.
+TEST_F(DaemonTest, ASilentCameraIsReportedStaleAndRenderedFromTheOthers) {
+  auto channel = Connect(daemon_->address());
+  auto ingest = v1::MachineIngest::NewStub(channel);
+  auto reader = *RecordingReader::Open(MakeRecording());
+  Viewer viewer(channel, Preset(v1::VIEW_PRESET_FRONT_HIGH));
+  grpc::ClientContext context;
+  auto stream = ingest->StreamSensorFrames(&context);
+  std::int64_t now = NowUnixUs();
+  std::uint64_t seq = 0;
+  // The front camera's last image is plain magenta: wherever it were still painted, it shows.
+  std::vector<std::uint8_t> magenta;
+  scene::JpegCodec codec;
+  ASSERT_TRUE(codec.Encode(cv::Mat(512, 512, CV_8UC3, cv::Scalar(255, 0, 255)), 90, &magenta).ok());
+  auto send = [&](size_t i, bool with_front) {
+    v1::SensorFrame f = reader->Read(i % kFrames)->frame();
+    now = std::max(now + 1000, NowUnixUs());
+    if (with_front) f.mutable_images(0)->set_jpeg(magenta.data(), magenta.size());
+    if (!with_front) f.mutable_images()->erase(f.mutable_images()->begin());  // rig order: front first
+    for (auto& im : *f.mutable_images()) im.set_capture_unix_us(now);
+    f.mutable_joints()->set_capture_unix_us(now);
+    f.set_sequence(++seq);
+    EXPECT_TRUE(stream->Write(f));
+    v1::SensorFrameAck ack;
+    EXPECT_TRUE(stream->Read(&ack));
+    EXPECT_EQ(ack.result(), v1::ACK_RESULT_ACCEPTED);
+  };
+  send(0, true);
+  ASSERT_TRUE(viewer.WaitFor(1, 30s));
+  // The others go on at 15 Hz; after stale_after_s (0.25 s) the front camera is stale.
+  std::optional<v1::Frame> seen;
+  const auto start = std::chrono::steady_clock::now();
+  for (size_t i = 1; std::chrono::steady_clock::now() - start < 5s; ++i) {
+    send(i, false);
+    std::this_thread::sleep_for(66ms);
+    if (std::chrono::steady_clock::now() - start < 500ms) continue;
+    for (const v1::Frame& f : viewer.frames()) {
+      if (!f.stale() && f.cameras_size() == 4 && f.cameras(0).state() == v1::CAMERA_STATE_STALE) seen = f;
+    }
+    if (seen) break;
+  }
+  stream->WritesDone();
+  ASSERT_TRUE(seen.has_value()) << "no frame reported the silent front camera as stale";
+  EXPECT_EQ(seen->cameras(0).camera_id(), "front");
+  for (int c = 1; c < 4; ++c) EXPECT_EQ(seen->cameras(c).state(), v1::CAMERA_STATE_FRESH) << seen->cameras(c).camera_id();
+
+  // Offline: the front camera's last image and the others' newest, with and without front.
+  auto decode = [&](const v1::CameraImage& im) {
+    return *codec.Decode(reinterpret_cast<const std::uint8_t*>(im.jpeg().data()), im.jpeg().size());
+  };
+  const v1::SensorFrame latest = reader->Read((seen->sensor_frame_sequence() - 1) % kFrames)->frame();
+  std::vector<cv::Mat> images = {*codec.Decode(magenta.data(), magenta.size())};
+  for (int c = 1; c < 4; ++c) images.push_back(decode(latest.images(c)));
+  scene::JointAngles angles(latest.joints().positions().begin(), latest.joints().positions().end());
+  auto view = scene::ViewPreset("front-high", 320, 180);
+  ASSERT_TRUE(view.ok());
+  const cv::Mat live = DecodeFrame(*seen);
+  double diff_without = 0.0, diff_with = 0.0;
+  for (scene::CameraMask usable : {scene::CameraMask{0x0E}, scene::CameraMask{0x0F}}) {
+    auto state = daemon_->renderer().PrepareFrame(angles, images, usable);
+    ASSERT_TRUE(state.ok()) << state.status();
+    cv::Mat offline, diff;
+    daemon_->renderer().Render(**state, *view, {}, &offline);
+    cv::absdiff(live, offline, diff);
+    (usable == 0x0E ? diff_without : diff_with) = cv::mean(diff.reshape(1))[0];
+  }
+  std::printf("silent front camera: mean difference %.2f to the render without it, %.2f with it\n", diff_without,
+              diff_with);
+  EXPECT_LT(diff_without, 4.0);
+  EXPECT_GT(diff_with, diff_without + 10.0);
+}
+
 TEST_F(DaemonTest, AViewerThatStopsReadingCostsNoMemory) {
   StartReplay();
   auto channel = Connect(daemon_->address());

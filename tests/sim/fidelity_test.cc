@@ -7,6 +7,8 @@
 
 #include "scene/image_io.h"
 
+#include <opencv2/imgproc.hpp>
+
 #include <gtest/gtest.h>
 
 #include "sim/sim_rig.h"
@@ -73,6 +75,47 @@ TEST_F(FidelityTest, FailsWhenOcclusionHandlingIsOff) {
   EXPECT_GT(total.occluded_px, 5000);
   EXPECT_LT(total.recovered_share_of_recoverable, 0.5);
   EXPECT_GT(total.remnant_share, 0.5);
+}
+
+// A daemon may decode the camera JPEGs at half size: the frame then starts its pyramid there
+// and views sample the halved images with the calibration's (full-size) coordinates scaled.
+TEST_F(FidelityTest, HalvedCameraImagesRenderTheSameViewSofter) {
+  const scene::JointAngles angles = DiggingCycle::At(7.5);
+  auto images = sim_->RenderCameras(angles);
+  ASSERT_TRUE(images.ok());
+  std::vector<cv::Mat> halved, wrong;
+  for (const cv::Mat& im : *images) {
+    halved.emplace_back();
+    cv::resize(im, halved.back(), cv::Size((im.cols + 1) / 2, (im.rows + 1) / 2), 0, 0, cv::INTER_AREA);
+    wrong.emplace_back();
+    cv::resize(im, wrong.back(), cv::Size(im.cols * 3 / 4, im.rows * 3 / 4), 0, 0, cv::INTER_AREA);
+  }
+  auto full = renderer_->PrepareFrame(angles, *images);
+  auto half = renderer_->PrepareFrame(angles, halved);
+  ASSERT_TRUE(full.ok()) << full.status();
+  ASSERT_TRUE(half.ok()) << half.status();
+  for (int level : (*half)->base_level) EXPECT_EQ(level, 1);
+  for (int level : (*full)->base_level) EXPECT_EQ(level, 0);
+  auto bad = renderer_->PrepareFrame(angles, wrong);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("or a halving of it"), std::string::npos) << bad.status();
+
+  auto view = scene::ViewPreset("rear", 400, 240);
+  ASSERT_TRUE(view.ok());
+  cv::Mat a, b, diff;
+  renderer_->Render(**full, *view, {scene::RenderMode::kProposed, scene::ArmStyle::kHidden}, &a);
+  renderer_->Render(**half, *view, {scene::RenderMode::kProposed, scene::ArmStyle::kHidden}, &b);
+  cv::absdiff(a, b, diff);
+  const double mean = cv::mean(diff.reshape(1))[0];
+  std::printf("halved camera images: mean difference %.2f levels\n", mean);
+  EXPECT_GT(mean, 0.05);  // the halved images were used
+  EXPECT_LT(mean, 6.0);   // and in the right places: sampled at full-size coordinates they would scramble the view
+  cv::Mat ga, gb;
+  cv::cvtColor(a, ga, cv::COLOR_RGB2GRAY);
+  cv::cvtColor(b, gb, cv::COLOR_RGB2GRAY);
+  cv::Mat ncc;
+  cv::matchTemplate(ga, gb, ncc, cv::TM_CCOEFF_NORMED);
+  EXPECT_GT(ncc.at<float>(0, 0), 0.95);
 }
 
 // The machine model drawn by the renderer covers exactly the pixels where the simulator's true
