@@ -103,7 +103,8 @@ void BM_RenderProposed1280x720Cached(benchmark::State& state) {
   auto view = scene::ViewPreset(state.range(0) ? "birdseye" : "rear", 1280, 720);
   cv::Mat rgb;
   scene::ViewCache cache;
-  w.renderer->Render(*w.frame, *view, {}, &rgb, &cache);  // warm up
+  // The second frame of a held view builds its cache.
+  for (int i = 0; i < 2; ++i) w.renderer->Render(*w.frame, *view, {}, &rgb, &cache);
   for (auto _ : state) {
     w.renderer->Render(*w.frame, *view,
                        {scene::RenderMode::kProposed, state.range(1) ? scene::ArmStyle::kHidden : scene::ArmStyle::kSolid},
@@ -181,6 +182,7 @@ void PrintRatios() {
   cv::Mat rgb;
   const double render = time_ms([&] { w.renderer->Render(*w.frame, *view, {}, &rgb); }, 20);
   scene::ViewCache cache;
+  w.renderer->Render(*w.frame, *view, {}, &rgb, &cache);  // the second frame of a held view builds its cache
   const double cached = time_ms([&] { w.renderer->Render(*w.frame, *view, {}, &rgb, &cache); }, 50);
   int step = 0;
   scene::ViewCache moving_cache;

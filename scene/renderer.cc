@@ -370,7 +370,24 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     RenderDirect(frame, upper_from_view, view, options, rgb);
     return;
   }
-  if (!cache->Matches(view, upper_from_view)) BuildViewCache(view, upper_from_view, cache);
+  if (!cache->Matches(view, upper_from_view)) {
+    // A view held for a second frame gets a cache; a moving one is drawn without: building
+    // the cache costs more than the frame it would serve.
+    const bool held = cache->last_view_size == Eigen::Vector2i(view.width, view.height) &&
+                      cache->last_view.projection == view.projection &&
+                      cache->last_view.horizontal_fov_deg == view.horizontal_fov_deg &&
+                      cache->last_view.metres_per_pixel == view.metres_per_pixel &&
+                      cache->last_upper_from_view == upper_from_view.matrix();
+    cache->last_view = view;
+    cache->last_view_size = Eigen::Vector2i(view.width, view.height);
+    cache->last_upper_from_view = upper_from_view.matrix();
+    if (!held) {
+      cache->raster.Draw(dome_, view, upper_from_view.inverse().cast<float>());
+      RenderDirect(frame, upper_from_view, view, options, rgb, &cache->raster);
+      return;
+    }
+    BuildViewCache(view, upper_from_view, cache);
+  }
   RenderCached(frame, options, cache, rgb);
 }
 
@@ -471,8 +488,25 @@ void Renderer::TraceDomeTile(const PixelRays& rays, int x0, int y0, RTCIntersect
   ProjectTile(out->has_point, out->prims, out->bary_u, out->bary_v, &out->proj);
 }
 
+void Renderer::RasterDomeTile(const DomeRaster& raster, const PixelRays& rays, int x0, int y0, DomeTile* out) const {
+  for (int i = 0; i < 16; ++i) {
+    const int x = x0 + i % kTile, y = y0 + i / kTile;
+    out->has_point[i] = 0;
+    out->t[i] = std::numeric_limits<float>::infinity();
+    if (x >= rays.width || y >= rays.height) continue;
+    const std::uint32_t tri = raster.TriangleAt(x, y);
+    if (tri == DomeRaster::kNoTriangle) continue;
+    Eigen::Vector3f o, d;
+    rays.Ray(x, y, &o, &d);
+    out->has_point[i] = HitTriangle(dome_, tri, o, d, &out->t[i], &out->bary_u[i], &out->bary_v[i]);
+    out->prims[i] = tri;
+  }
+  ProjectTile(out->has_point, out->prims, out->bary_u, out->bary_v, &out->proj);
+}
+
 void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view,
-                            const VirtualCamera& view, const RenderOptions& options, cv::Mat* rgb) const {
+                            const VirtualCamera& view, const RenderOptions& options, cv::Mat* rgb,
+                            const DomeRaster* raster) const {
   const PixelRays rays(view, upper_from_view);
   const CameraMask* tri_mask =
       (options.mode == RenderMode::kProposed        ? frame.triangle_mask
@@ -530,7 +564,11 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
-        TraceDomeTile(rays, x0, y0, &context, &packet, &dome);
+        if (raster != nullptr) {
+          RasterDomeTile(*raster, rays, x0, y0, &dome);
+        } else {
+          TraceDomeTile(rays, x0, y0, &context, &packet, &dome);
+        }
 
         // The two allowed cameras with the smallest incidence angles (Eq. 4-6).
         auto shade_dome = [&](int i, std::uint8_t* out) {
@@ -726,19 +764,7 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
     for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
-        for (int i = 0; i < 16; ++i) {
-          const int x = x0 + i % kTile, y = y0 + i / kTile;
-          dome.has_point[i] = 0;
-          dome.t[i] = std::numeric_limits<float>::infinity();
-          if (x >= view.width || y >= view.height) continue;
-          const std::uint32_t tri = cache->raster.TriangleAt(x, y);
-          if (tri == DomeRaster::kNoTriangle) continue;
-          Eigen::Vector3f o, d;
-          rays.Ray(x, y, &o, &d);
-          dome.has_point[i] = HitTriangle(dome_, tri, o, d, &dome.t[i], &dome.bary_u[i], &dome.bary_v[i]);
-          dome.prims[i] = tri;
-        }
-        ProjectTile(dome.has_point, dome.prims, dome.bary_u, dome.bary_v, &dome.proj);
+        RasterDomeTile(cache->raster, rays, x0, y0, &dome);
         for (int i = 0; i < 16; ++i) {
           if (!dome.has_point[i]) continue;
           const size_t pixel = static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile;

@@ -72,7 +72,11 @@ struct ViewCache {
   std::vector<std::uint32_t> body_rgb;
   std::vector<float> body_depth;  // ray distance to that hit, +inf elsewhere
   std::vector<std::uint8_t> tile_moving;  // per frame scratch: tiles the moving links can cover
-  DomeRaster raster;                      // scratch of the rebuild: the dome drawn into the view
+  DomeRaster raster;                      // scratch: the dome drawn into the newest view
+  // The view of the newest frame, to tell a viewer that holds still from one that moves.
+  VirtualCamera last_view;
+  Eigen::Vector2i last_view_size = Eigen::Vector2i::Zero();
+  Eigen::Matrix4d last_upper_from_view = Eigen::Matrix4d::Zero();
 
   bool Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_from_v) const;
   size_t Bytes() const;
@@ -123,7 +127,8 @@ class Renderer {
 
   // Renders into `rgb` (resized to the view, RGB8). The view must be valid.
   // With `cache` (one per viewer), dome hits and camera projections are reused across frames
-  // while the view stays where it was in the upper frame; the cache rebuilds itself otherwise.
+  // while the view stays where it was in the upper frame. A view that changes every frame is
+  // drawn without it (the dome rasterised, not traced); one held for a second frame gets it.
   void Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
               cv::Mat* rgb, ViewCache* cache = nullptr) const;
 
@@ -136,8 +141,9 @@ class Renderer {
 
  private:
   Renderer() = default;
+  // One ray per pixel; with `raster` the dome comes from it instead of being traced.
   void RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view, const VirtualCamera& view,
-                    const RenderOptions& options, cv::Mat* rgb) const;
+                    const RenderOptions& options, cv::Mat* rgb, const DomeRaster* raster = nullptr) const;
   void RenderCached(const FrameState& frame, const RenderOptions& options, ViewCache* cache, cv::Mat* rgb) const;
   void BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const;
   struct TileProjections;
@@ -147,6 +153,8 @@ class Renderer {
   // Traces one tile's 16 rays against the dome (`packet` keeps them) and projects the hits.
   void TraceDomeTile(const PixelRays& rays, int x0, int y0, RTCIntersectContext* context, TilePacket* packet,
                      DomeTile* out) const;
+  // The dome hits of one tile from the rasterised dome: triangle, distance, barycentrics.
+  void RasterDomeTile(const DomeRaster& raster, const PixelRays& rays, int x0, int y0, DomeTile* out) const;
   // Maps the dome hits of one 4 x 4 tile (triangle and barycentric coordinates) into every
   // camera that images them and picks each one's mip level from its neighbours in the tile.
   void ProjectTile(const int has_point[16], const unsigned prims[16], const float bary_u[16], const float bary_v[16],

@@ -190,9 +190,11 @@ TEST_F(FidelityTest, ViewCacheRendersWhatTheDirectPathRenders) {
           const int off = cv::countNonZero(worst_channel > 12);
           EXPECT_LE(off, view->width * view->height / 2000) << preset << " t=" << t;
           EXPECT_LT(cv::mean(diff)[0], 0.3) << preset << " t=" << t;
-          EXPECT_TRUE(cache.Matches(*view, view->parent_from_view));
         }
       }
+      // The first frame of a view is drawn without the cache (the raster path, compared
+      // above too); the second builds it.
+      EXPECT_TRUE(cache.Matches(*view, view->parent_from_view));
     }
   }
   EXPECT_GT(cache.Bytes(), 400u * 240u * 30u);
