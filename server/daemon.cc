@@ -1,5 +1,9 @@
 #include "server/daemon.h"
 
+#include <cmath>
+
+#include <cstring>
+
 #include <condition_variable>
 #include <optional>
 #include <thread>
@@ -103,6 +107,8 @@ class Daemon::IngestService final : public v1::MachineIngest::Service {
     for (v1::CameraImage& image : *frame.mutable_images())
       if (image.capture_unix_us() == 0) image.set_capture_unix_us(now);
     if (frame.has_joints() && frame.joints().capture_unix_us() == 0) frame.mutable_joints()->set_capture_unix_us(now);
+    for (v1::RgbdImage& rgbd : *frame.mutable_rgbd())
+      if (rgbd.capture_unix_us() == 0) rgbd.set_capture_unix_us(now);
     v1::RecordedFrame rec;
     rec.set_received_unix_us(now);
     *rec.mutable_frame() = std::move(frame);
@@ -137,9 +143,66 @@ class Daemon::ViewService final : public v1::OperatorView::WithCallbackMethod_St
     return grpc::Status::OK;
   }
 
-  grpc::Status StreamDepthMeshes(grpc::ServerContext*, const v1::DepthMeshRequest*,
-                                 grpc::ServerWriter<v1::DepthMesh>*) override {
-    return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION, "the rig has no RGB-D sensor");
+  // One message per new depth mesh, newest first (latest wins: a slow reader skips meshes and
+  // sees the gap in `sequence`). Sync API: the stream holds one of gRPC's threads while open.
+  grpc::Status StreamDepthMeshes(grpc::ServerContext* context, const v1::DepthMeshRequest* request,
+                                 grpc::ServerWriter<v1::DepthMesh>* writer) override {
+    const auto& rgbd = d_->renderer_->rig().rgbd;
+    if (!rgbd) return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION, "the rig has no RGB-D sensor");
+    for (const std::string& id : request->sensor_ids()) {
+      if (id != rgbd->id) {
+        return grpc::Status(grpc::StatusCode::NOT_FOUND,
+                            absl::StrCat("RGB-D sensor '", id, "' is not in the rig (it has '", rgbd->id, "')"));
+      }
+    }
+    if (!(request->max_fps() >= 0.0) || !std::isfinite(request->max_fps())) {
+      return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "max_fps must be >= 0");
+    }
+    // Each open stream holds a thread: as many as viewers are allowed.
+    if (++d_->depth_streams_ > d_->options_.max_viewers) {
+      --d_->depth_streams_;
+      return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                          absl::StrCat("this daemon serves at most ", d_->options_.max_viewers, " depth mesh streams"));
+    }
+    struct Leave { std::atomic<int>* n; ~Leave() { --*n; } } leave{&d_->depth_streams_};
+    std::uint64_t sent_mesh = 0, sequence = 0, seen_state = 0;
+    auto last_sent = std::chrono::steady_clock::time_point{};
+    std::vector<Eigen::Vector3f> positions;
+    while (!context->IsCancelled()) {
+      if (d_->stopping_) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "daemon shutting down");
+      auto state = d_->pipeline_->WaitNewer(seen_state, std::chrono::milliseconds(50));
+      if (!state) continue;
+      seen_state = state->sequence;
+      if (!state->depth_mesh || state->depth_mesh_sequence == sent_mesh) continue;
+      if (request->max_fps() > 0.0 &&
+          std::chrono::steady_clock::now() - last_sent < std::chrono::duration<double>(1.0 / request->max_fps())) {
+        continue;
+      }
+      const scene::DepthMesh& mesh = state->depth_mesh->mesh;
+      v1::DepthMesh out;
+      out.set_sensor_id(rgbd->id);
+      sequence += sent_mesh == 0 ? 1 : state->depth_mesh_sequence - sent_mesh;
+      out.set_sequence(sequence);
+      out.set_capture_unix_us(mesh.capture_us);
+      mesh.PositionsInBase(&positions);
+      out.mutable_positions()->Reserve(static_cast<int>(3 * positions.size()));
+      for (const Eigen::Vector3f& p : positions) {
+        out.add_positions(p.x());
+        out.add_positions(p.y());
+        out.add_positions(p.z());
+      }
+      out.mutable_heights_m()->Add(mesh.height_m.begin(), mesh.height_m.end());
+      if (!request->omit_colours()) {
+        std::string* rgb = out.mutable_colours_rgb8();
+        rgb->resize(3 * mesh.rgb.size());
+        for (size_t i = 0; i < mesh.rgb.size(); ++i) std::memcpy(&(*rgb)[3 * i], mesh.rgb[i].data(), 3);
+      }
+      out.mutable_indices()->Add(mesh.indices.begin(), mesh.indices.end());
+      sent_mesh = state->depth_mesh_sequence;
+      last_sent = std::chrono::steady_clock::now();
+      if (!writer->Write(out)) break;
+    }
+    return grpc::Status(grpc::StatusCode::CANCELLED, "the client left");
   }
 
   grpc::Status GetStats(grpc::ServerContext*, const v1::GetStatsRequest*, v1::Stats* stats) override {
@@ -392,6 +455,8 @@ v1::Stats Daemon::Stats() const {
   FillTiming(pipeline_->prepare_times().Summary(), s.mutable_occlusion());
   FillTiming(render_times_.Summary(), s.mutable_render());
   FillTiming(encode_times_.Summary(), s.mutable_encode());
+  FillTiming(pipeline_->depth_mesh_times().Summary(), s.mutable_depth_mesh());
+  s.set_depth_stream_count(static_cast<std::uint32_t>(depth_streams_.load()));
   s.set_machine_connected(ingest_->connected());
   s.set_ingest_fps(ingest_times_.Rate());
   s.set_prepare_fps(pipeline_->prepare_times().Rate());
@@ -437,7 +502,8 @@ absl::StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& optio
   d->renderer_ = *std::move(renderer);
   d->rig_proto_ = RigToProto(d->renderer_->rig(), d->renderer_->machine(), options.max_message_bytes, options.max_image_bytes);
   d->ingest_ = std::make_unique<SensorIngest>(d->renderer_->rig(), d->renderer_->machine(), options.max_image_bytes);
-  d->pipeline_ = std::make_unique<Pipeline>(*d->renderer_, *d->ingest_, options.decode_scale, options.stale_after_s);
+  d->pipeline_ = std::make_unique<Pipeline>(*d->renderer_, *d->ingest_, options.decode_scale, options.stale_after_s,
+                                            d->device_);
 
   if (!options.record_path.empty()) {
     v1::RecordingHeader header;

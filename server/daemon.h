@@ -101,6 +101,7 @@ class Daemon {
   std::string address_;
   int port_ = 0;
   std::atomic<bool> stopping_{false};
+  std::atomic<int> depth_streams_{0};
   std::int64_t started_unix_us_ = 0;
 
   std::mutex record_mu_;

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include <cstring>
+
 #include <tbb/parallel_for.h>
 
 #include "scene/image_io.h"
@@ -9,9 +11,18 @@
 
 namespace excaview::server {
 
-Pipeline::Pipeline(const scene::Renderer& renderer, SensorIngest& ingest, int decode_scale, double stale_after_s)
+Pipeline::Pipeline(const scene::Renderer& renderer, SensorIngest& ingest, int decode_scale, double stale_after_s,
+                   std::shared_ptr<scene::EmbreeDevice> device)
     : renderer_(renderer), decode_scale_(decode_scale), stale_us_(static_cast<std::int64_t>(stale_after_s * 1e6)),
       ingest_(ingest) {
+  if (device && renderer.rig().rgbd) {
+    auto updater = scene::DepthMeshUpdater::Create(device, renderer.machine(), *renderer.rig().rgbd);
+    if (updater.ok()) {
+      depth_ = *std::move(updater);
+    } else {
+      Log(LogLevel::kError, "pipeline", {{"rgbd", renderer.rig().rgbd->id}, {"error", std::string(updater.status().message())}});
+    }
+  }
   const auto& cameras = renderer.rig().cameras;
   for (const scene::RigCamera& cam : cameras) {
     // Until a camera sends its first image its part of the dome is black.
@@ -45,6 +56,28 @@ std::shared_ptr<const PreparedState> Pipeline::WaitNewer(std::uint64_t seen, std
   published_.wait_for(lock, timeout, [&] { return stop_.load() || (latest_ && latest_->sequence > seen); });
   if (latest_ && latest_->sequence > seen) return latest_;
   return nullptr;
+}
+
+absl::Status Pipeline::UpdateDepthMesh(const SensorSnapshot& snap) {
+  const scene::RgbdSensor& sensor = depth_->sensor();
+  const int w = sensor.intrinsics.width, h = sensor.intrinsics.height;
+  scene::RgbdFrame frame;
+  frame.capture_us = snap.rgbd.capture_unix_us;
+  // Ingest checked the byte count; the wire format is little-endian like this machine.
+  frame.depth_mm.create(h, w, CV_16UC1);
+  std::memcpy(frame.depth_mm.data, snap.rgbd.depth_mm->data(), static_cast<size_t>(w) * h * 2);
+  if (snap.rgbd.colour_jpeg && !snap.rgbd.colour_jpeg->empty()) {
+    auto rgb = depth_codec_.Decode(reinterpret_cast<const std::uint8_t*>(snap.rgbd.colour_jpeg->data()),
+                                   snap.rgbd.colour_jpeg->size());
+    if (!rgb.ok()) {
+      ingest_.CountRejection(v1::REJECT_REASON_UNDECODABLE_IMAGE);
+      return rgb.status();
+    }
+    frame.rgb = *std::move(rgb);
+  } else {
+    frame.rgb = cv::Mat(h, w, CV_8UC3, cv::Scalar(128, 128, 128));  // no colour: a neutral grey
+  }
+  return depth_->Update(frame, snap.joints, snap.joints_capture_unix_us);
 }
 
 void Pipeline::Run() {
@@ -103,7 +136,25 @@ void Pipeline::Run() {
     }
     prepare_.Add(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count());
 
+    std::shared_ptr<const scene::DepthMeshFrame> depth_mesh;
+    if (depth_) {
+      if (snap->rgbd.depth_mm && snap->rgbd.depth_mm != depth_from_) {
+        depth_from_ = snap->rgbd.depth_mm;
+        const auto d0 = std::chrono::steady_clock::now();
+        if (auto s = UpdateDepthMesh(*snap); s.ok()) {
+          ++depth_sequence_;
+        } else {
+          Log(LogLevel::kWarning, "pipeline", {{"rgbd", depth_->sensor().id}, {"error", std::string(s.message())}});
+        }
+        depth_mesh_.Add(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - d0).count());
+      }
+      // The machine's clock decides when the last good mesh is too old (the updater's rule).
+      depth_mesh = depth_->Current(std::max(snap->joints_capture_unix_us, snap->rgbd.capture_unix_us));
+    }
+
     auto state = std::make_shared<PreparedState>();
+    state->depth_mesh = std::move(depth_mesh);
+    state->depth_mesh_sequence = depth_sequence_;
     state->sequence = ++sequence;
     state->frame = *std::move(frame);
     state->sensors = snap;

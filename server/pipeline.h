@@ -15,6 +15,7 @@
 #include <opencv2/core.hpp>
 
 #include "scene/renderer.h"
+#include "scene/rgbd_updater.h"
 #include "server/sensor_ingest.h"
 #include "server/stats.h"
 
@@ -29,6 +30,10 @@ struct PreparedState {
   // Per rig camera: capture time of the image in use (0 if none).
   std::vector<std::int64_t> camera_capture_unix_us;
   std::int64_t capture_unix_us = 0;  // earliest capture among the images and joints in use
+  // The RGB-D depth mesh in use (null: the rig has no sensor, none has arrived, or the last
+  // good one is older than the sensor's keep_s) and the number of meshes built so far.
+  std::shared_ptr<const scene::DepthMeshFrame> depth_mesh;
+  std::uint64_t depth_mesh_sequence = 0;
 };
 
 class Pipeline {
@@ -37,7 +42,10 @@ class Pipeline {
   // newest image arrived more than `stale_after_s` before the machine's newest message (it
   // fell silent while the others kept sending), or that never sent one, is left out of the
   // state's blends (scene::Renderer::PrepareFrame's `usable`).
-  Pipeline(const scene::Renderer& renderer, SensorIngest& ingest, int decode_scale = 1, double stale_after_s = 0.25);
+  // With `device` and a rig that has an RGB-D sensor, every new depth frame also becomes a
+  // depth mesh (scene::DepthMeshUpdater; its rule decides what a bad frame keeps).
+  Pipeline(const scene::Renderer& renderer, SensorIngest& ingest, int decode_scale = 1, double stale_after_s = 0.25,
+           std::shared_ptr<scene::EmbreeDevice> device = nullptr);
   ~Pipeline();
   void Start();
   void Stop();
@@ -48,10 +56,12 @@ class Pipeline {
 
   const TimingWindow& decode_times() const { return decode_; }
   const TimingWindow& prepare_times() const { return prepare_; }
+  const TimingWindow& depth_mesh_times() const { return depth_mesh_; }
   std::uint64_t snapshots_superseded() const { return superseded_.load(); }
 
  private:
   void Run();
+  absl::Status UpdateDepthMesh(const SensorSnapshot& snap);
 
   const scene::Renderer& renderer_;
   const int decode_scale_;
@@ -62,13 +72,18 @@ class Pipeline {
   mutable std::mutex mu_;
   mutable std::condition_variable published_;
   std::shared_ptr<const PreparedState> latest_;
-  TimingWindow decode_, prepare_;
+  TimingWindow decode_, prepare_, depth_mesh_;
   std::atomic<std::uint64_t> superseded_{0};
 
   // Decoded images and the JPEG each came from (pipeline thread only).
   std::vector<cv::Mat> images_;
   std::vector<std::shared_ptr<const std::string>> decoded_from_;
   std::vector<std::int64_t> image_capture_;
+  // RGB-D (pipeline thread only).
+  std::unique_ptr<scene::DepthMeshUpdater> depth_;
+  std::shared_ptr<const std::string> depth_from_;
+  std::uint64_t depth_sequence_ = 0;
+  scene::JpegCodec depth_codec_;
 };
 
 }  // namespace excaview::server

@@ -142,10 +142,59 @@ v1::SensorFrameAck SensorIngest::Accept(v1::SensorFrame* frame, std::int64_t now
     }
   }
 
-  for (const v1::RgbdImage& rgbd : frame->rgbd()) {
+  bool rgbd_seen = false;
+  for (v1::RgbdImage& rgbd : *frame->mutable_rgbd()) {
     ++parts;
-    Reject(&ack, v1::SENSOR_PART_RGBD, rgbd.sensor_id(), v1::REJECT_REASON_UNKNOWN_SENSOR,
-           "the rig has no RGB-D sensor");
+    const std::string id = rgbd.sensor_id().empty() && rig_.rgbd ? rig_.rgbd->id : rgbd.sensor_id();
+    if (!rig_.rgbd || id != rig_.rgbd->id) {
+      Reject(&ack, v1::SENSOR_PART_RGBD, rgbd.sensor_id(), v1::REJECT_REASON_UNKNOWN_SENSOR,
+             rig_.rgbd ? absl::StrCat("RGB-D sensor '", rgbd.sensor_id(), "' is not in the rig (it has '", rig_.rgbd->id, "')")
+                       : std::string("the rig has no RGB-D sensor"));
+      continue;
+    }
+    if (rgbd_seen) {
+      Reject(&ack, v1::SENSOR_PART_RGBD, id, v1::REJECT_REASON_DUPLICATE_PART, absl::StrCat(id, ": twice in one frame"));
+      continue;
+    }
+    rgbd_seen = true;
+    const int w = rig_.rgbd->intrinsics.width, h = rig_.rgbd->intrinsics.height;
+    if (rgbd.width() != w || rgbd.height() != h ||
+        rgbd.depth_mm().size() != static_cast<size_t>(w) * static_cast<size_t>(h) * 2) {
+      Reject(&ack, v1::SENSOR_PART_RGBD, id, v1::REJECT_REASON_SIZE_MISMATCH,
+             absl::StrCat(id, ": depth ", rgbd.width(), "x", rgbd.height(), " with ", rgbd.depth_mm().size(),
+                          " bytes, the rig expects ", w, "x", h, " (", 2 * w * h, " bytes)"));
+      continue;
+    }
+    if (static_cast<std::int64_t>(rgbd.colour_jpeg().size()) > max_image_bytes_) {
+      Reject(&ack, v1::SENSOR_PART_RGBD, id, v1::REJECT_REASON_OVERSIZE,
+             absl::StrCat(id, ": colour JPEG of ", rgbd.colour_jpeg().size(), " bytes, the limit is ", max_image_bytes_));
+      continue;
+    }
+    if (!rgbd.colour_jpeg().empty()) {
+      auto size = codec.ReadSize(reinterpret_cast<const std::uint8_t*>(rgbd.colour_jpeg().data()), rgbd.colour_jpeg().size());
+      if (!size.ok()) {
+        Reject(&ack, v1::SENSOR_PART_RGBD, id, v1::REJECT_REASON_UNDECODABLE_IMAGE,
+               absl::StrCat(id, ": colour: ", size.status().message()));
+        continue;
+      }
+      if (size->first != w || size->second != h) {
+        Reject(&ack, v1::SENSOR_PART_RGBD, id, v1::REJECT_REASON_SIZE_MISMATCH,
+               absl::StrCat(id, ": colour JPEG ", size->first, "x", size->second, ", the depth is ", w, "x", h));
+        continue;
+      }
+    }
+    const std::int64_t capture = rgbd.capture_unix_us() != 0 ? rgbd.capture_unix_us() : now_unix_us;
+    if (capture <= last_rgbd_capture_) {
+      Reject(&ack, v1::SENSOR_PART_RGBD, id, v1::REJECT_REASON_TIMESTAMP_BACKWARDS,
+             absl::StrCat(id, ": capture time ", capture, " us is not after the last accepted ", last_rgbd_capture_));
+      continue;
+    }
+    last_rgbd_capture_ = capture;
+    next->rgbd.depth_mm = std::make_shared<const std::string>(std::move(*rgbd.mutable_depth_mm()));
+    next->rgbd.colour_jpeg = std::make_shared<const std::string>(std::move(*rgbd.mutable_colour_jpeg()));
+    next->rgbd.capture_unix_us = capture;
+    next->rgbd.received_unix_us = now_unix_us;
+    ++accepted;
   }
 
   if (parts == 0 || accepted == parts) {
@@ -167,6 +216,7 @@ void SensorIngest::BeginStream() {
   std::lock_guard<std::mutex> lock(mu_);
   last_camera_capture_.assign(rig_.cameras.size(), 0);
   last_joints_capture_ = 0;
+  last_rgbd_capture_ = 0;
 }
 
 void SensorIngest::SetConnected(bool connected) {

@@ -27,6 +27,15 @@ struct SensorSnapshot {
     std::int64_t received_unix_us = 0;
   };
   std::vector<Camera> cameras;  // rig order
+  // The rig's RGB-D sensor: depth (width x height uint16 little-endian, mm) and the colour
+  // JPEG registered to it (may be empty). Null depth: never received.
+  struct Rgbd {
+    std::shared_ptr<const std::string> depth_mm;
+    std::shared_ptr<const std::string> colour_jpeg;
+    std::int64_t capture_unix_us = 0;
+    std::int64_t received_unix_us = 0;
+  };
+  Rgbd rgbd;
   bool has_joints = false;
   scene::JointAngles joints;    // validated, clamped into the limits
   std::int64_t joints_capture_unix_us = 0;
@@ -75,6 +84,7 @@ class SensorIngest {
   std::shared_ptr<const SensorSnapshot> latest_;
   std::vector<std::int64_t> last_camera_capture_;  // this stream, per camera
   std::int64_t last_joints_capture_ = 0;
+  std::int64_t last_rgbd_capture_ = 0;
   RejectionCounts rejections_{};
   std::uint64_t frames_received_ = 0;
   bool connected_ = false;

@@ -18,6 +18,8 @@
 #include "server/recording.h"
 #include "server/replayer.h"
 #include "server/rig_proto.h"
+#include "scene/depth_mesh.h"
+#include "scene/rgbd_sensor.h"
 #include "sim/simulator.h"
 
 namespace excaview::server {
@@ -548,6 +550,126 @@ TEST_F(DaemonTest, ASilentCameraIsReportedStaleAndRenderedFromTheOthers) {
               diff_with);
   EXPECT_LT(diff_without, 4.0);
   EXPECT_GT(diff_with, diff_without + 10.0);
+}
+
+// The arm's RGB-D sensor over the wire: depth frames go in with the joints, depth meshes come
+// out in the base frame, the same mesh the library builds offline; bad RGB-D parts are
+// rejected with their reason.
+TEST_F(DaemonTest, DepthFramesBecomeDepthMeshesOnTheirStream) {
+  const scene::Rig& rig = daemon_->renderer().rig();
+  ASSERT_TRUE(rig.rgbd.has_value()) << "the 512 px simulated rig has the arm sensor";
+  const scene::RgbdSensor& sensor = *rig.rgbd;
+  auto channel = Connect(daemon_->address());
+  auto ingest = v1::MachineIngest::NewStub(channel);
+  {
+    grpc::ClientContext context;
+    v1::Rig proto;
+    ASSERT_TRUE(ingest->GetRig(&context, v1::GetRigRequest(), &proto).ok());
+    ASSERT_EQ(proto.rgbd_sensors_size(), 1);
+    EXPECT_EQ(proto.rgbd_sensors(0).id(), sensor.id);
+    EXPECT_EQ(proto.rgbd_sensors(0).width(), sensor.intrinsics.width);
+    EXPECT_EQ(proto.rgbd_sensors(0).parent_link(), sensor.link);
+  }
+  auto ops = v1::OperatorView::NewStub(channel);
+  {
+    grpc::ClientContext context;
+    v1::DepthMeshRequest bad;
+    bad.add_sensor_ids("roof");
+    auto reader = ops->StreamDepthMeshes(&context, bad);
+    v1::DepthMesh m;
+    EXPECT_FALSE(reader->Read(&m));
+    EXPECT_EQ(reader->Finish().error_code(), grpc::StatusCode::NOT_FOUND);
+  }
+
+  // A depth frame of the simulated arm sensor at one instant of the recording.
+  auto recording = *RecordingReader::Open(MakeRecording());
+  v1::SensorFrame f = recording->Read(2)->frame();
+  const scene::JointAngles angles(f.joints().positions().begin(), f.joints().positions().end());
+  auto device = *scene::EmbreeDevice::Create();
+  auto sim = *sim::Simulator::Create(rig, device);
+  auto rgbd = sim->RenderRgbd(sensor, angles, sim::DepthNoiseModel::Exact());
+  ASSERT_TRUE(rgbd.ok()) << rgbd.status();
+  const std::int64_t now = NowUnixUs();
+  rgbd->capture_us = now;
+  for (auto& im : *f.mutable_images()) im.set_capture_unix_us(now);
+  f.mutable_joints()->set_capture_unix_us(now);
+  f.set_sequence(9001);
+  v1::RgbdImage* part = f.add_rgbd();
+  part->set_sensor_id(sensor.id);
+  part->set_capture_unix_us(now);
+  part->set_width(rgbd->depth_mm.cols);
+  part->set_height(rgbd->depth_mm.rows);
+  part->set_depth_mm(rgbd->depth_mm.data, rgbd->depth_mm.total() * 2);
+  scene::JpegCodec codec;
+  std::vector<std::uint8_t> colour;
+  ASSERT_TRUE(codec.Encode(rgbd->rgb, 95, &colour).ok());
+  part->set_colour_jpeg(colour.data(), colour.size());
+
+  grpc::ClientContext mesh_context;
+  auto meshes = ops->StreamDepthMeshes(&mesh_context, v1::DepthMeshRequest());
+  grpc::ClientContext context;
+  auto stream = ingest->StreamSensorFrames(&context);
+  ASSERT_TRUE(stream->Write(f));
+  v1::SensorFrameAck ack;
+  ASSERT_TRUE(stream->Read(&ack));
+  EXPECT_EQ(ack.result(), v1::ACK_RESULT_ACCEPTED) << ack.DebugString();
+
+  v1::DepthMesh mesh;
+  ASSERT_TRUE(meshes->Read(&mesh));
+  EXPECT_EQ(mesh.sensor_id(), sensor.id);
+  EXPECT_EQ(mesh.sequence(), 1u);
+  EXPECT_EQ(mesh.capture_unix_us(), now);
+  const int vertices = mesh.heights_m_size();
+  ASSERT_GT(vertices, 1000);
+  EXPECT_EQ(mesh.positions_size(), 3 * vertices);
+  EXPECT_EQ(static_cast<int>(mesh.colours_rgb8().size()), 3 * vertices);
+  ASSERT_GT(mesh.indices_size(), 1000);
+  EXPECT_EQ(mesh.indices_size() % 3, 0);
+  for (std::uint32_t i : mesh.indices()) ASSERT_LT(static_cast<int>(i), vertices);
+
+  // The same frame through the library: the same vertices in the base frame.
+  auto builder = *scene::DepthMeshBuilder::Create(sensor);
+  const auto valid = daemon_->renderer().machine().Validate(angles);
+  ASSERT_TRUE(valid.ok());
+  auto upper_from_sensor = scene::UpperFromSensor(daemon_->renderer().machine(), sensor, *valid);
+  ASSERT_TRUE(upper_from_sensor.ok());
+  scene::RgbdFrame offline = *rgbd;
+  offline.rgb = *codec.Decode(colour.data(), colour.size());
+  scene::DepthMesh expected;
+  const double swing = valid->at(daemon_->renderer().machine().swing_joint());
+  ASSERT_TRUE(builder.Build(offline, *upper_from_sensor, scene::MachineModel::BaseFromUpper(swing), &expected).ok());
+  std::vector<Eigen::Vector3f> base;
+  expected.PositionsInBase(&base);
+  ASSERT_EQ(static_cast<int>(base.size()), vertices);
+  EXPECT_EQ(mesh.indices_size(), static_cast<int>(expected.indices.size()));
+  double worst = 0.0;
+  for (int i = 0; i < vertices; ++i) {
+    worst = std::max<double>(worst, (base[i] - Eigen::Vector3f(mesh.positions(3 * i), mesh.positions(3 * i + 1),
+                                                              mesh.positions(3 * i + 2))).norm());
+  }
+  EXPECT_LT(worst, 1e-4);
+
+  // Bad RGB-D parts: wrong size, a sensor the rig does not have.
+  v1::SensorFrame g = f;
+  g.set_sequence(9002);
+  g.clear_images();
+  g.clear_joints();
+  g.mutable_rgbd(0)->set_capture_unix_us(now + 66000);
+  g.mutable_rgbd(0)->set_width(320);
+  ASSERT_TRUE(stream->Write(g));
+  ASSERT_TRUE(stream->Read(&ack));
+  ASSERT_EQ(ack.rejections_size(), 1);
+  EXPECT_EQ(ack.rejections(0).reason(), v1::REJECT_REASON_SIZE_MISMATCH);
+  EXPECT_NE(ack.rejections(0).message().find("320x"), std::string::npos) << ack.rejections(0).message();
+  g.mutable_rgbd(0)->set_width(rgbd->depth_mm.cols);
+  g.mutable_rgbd(0)->set_sensor_id("roof");
+  g.set_sequence(9003);
+  ASSERT_TRUE(stream->Write(g));
+  ASSERT_TRUE(stream->Read(&ack));
+  ASSERT_EQ(ack.rejections_size(), 1);
+  EXPECT_EQ(ack.rejections(0).reason(), v1::REJECT_REASON_UNKNOWN_SENSOR);
+  stream->WritesDone();
+  mesh_context.TryCancel();
 }
 
 TEST_F(DaemonTest, AViewerThatStopsReadingCostsNoMemory) {
