@@ -564,6 +564,7 @@ absl::Status Run(int argc, char** argv) {
     std::printf("\n  daemon stages over its last %.0f s (GetStats):\n", stats.window_s());
     line("decode (per state)", stats.decode());
     line("occlusion (per state)", stats.occlusion());
+    line("depth mesh (per frame)", stats.depth_mesh());
     line("render (per frame)", stats.render());
     line("encode (per frame)", stats.encode());
     std::printf("  ingest / prepare         %.1f / %.1f states/s\n", stats.ingest_fps(), stats.prepare_fps());
@@ -588,6 +589,8 @@ absl::Status Run(int argc, char** argv) {
       TimingJson(j, "decode", stats.decode());
       j << ",\n";
       TimingJson(j, "occlusion", stats.occlusion());
+      j << ",\n";
+      TimingJson(j, "depth_mesh", stats.depth_mesh());
       j << ",\n";
       TimingJson(j, "render", stats.render());
       j << ",\n";

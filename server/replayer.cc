@@ -107,6 +107,8 @@ void Replayer::Run() {
           if (image.capture_unix_us() != 0) image.set_capture_unix_us(image.capture_unix_us() + shift);
         if (frame.has_joints() && frame.joints().capture_unix_us() != 0)
           frame.mutable_joints()->set_capture_unix_us(frame.joints().capture_unix_us() + shift);
+        for (v1::RgbdImage& rgbd : *frame.mutable_rgbd())
+          if (rgbd.capture_unix_us() != 0) rgbd.set_capture_unix_us(rgbd.capture_unix_us() + shift);
         frame.set_sequence(++sequence);
         if (!stream->Write(frame)) {
           failed = true;

@@ -209,6 +209,21 @@ absl::Status RecordSimulatedCycle(const SimRecordOptions& options, std::function
     v1::JointState* joints = frame->mutable_joints();
     joints->set_capture_unix_us(capture_unix_us);
     for (const auto& [name, position] : angles) (*joints->mutable_positions())[name] = position;
+    if (rig.rgbd) {
+      // The arm's depth sensor, with its noise model, at the same instant (the simulated
+      // sensor runs at the recording's rate).
+      auto rgbd = simulator.RenderRgbd(*rig.rgbd, angles, sim::DepthNoiseModel(), capture_unix_us);
+      if (!rgbd.ok()) return rgbd.status();
+      std::vector<std::uint8_t> colour;
+      if (auto s = codecs.local().Encode(rgbd->rgb, options.jpeg_quality, &colour); !s.ok()) return s;
+      v1::RgbdImage* part = frame->add_rgbd();
+      part->set_sensor_id(rig.rgbd->id);
+      part->set_capture_unix_us(capture_unix_us);
+      part->set_width(rgbd->depth_mm.cols);
+      part->set_height(rgbd->depth_mm.rows);
+      part->set_depth_mm(rgbd->depth_mm.data, rgbd->depth_mm.total() * rgbd->depth_mm.elemSize());
+      part->set_colour_jpeg(colour.data(), colour.size());
+    }
     if (auto s = (*writer)->Append(recorded); !s.ok()) return s;
     if (progress) progress(i + 1, total);
   }
@@ -239,7 +254,7 @@ absl::StatusOr<fs::path> DefaultSimRecording(const fs::path& rig, const fs::path
   // The name holds the rig file's name, the times and rate (the SimRecordOptions defaults)
   // and a version raised when the output changes. Not the rig's content: a rig edited in
   // place keeps its old recording until the file is deleted.
-  const fs::path path = dir / absl::StrCat("sim-", rig.stem().string(), "-6s-15fps-v1.exvrec");
+  const fs::path path = dir / absl::StrCat("sim-", rig.stem().string(), "-6s-15fps-v2.exvrec");
   if (fs::exists(path)) return path;
   auto lock = RenderLock::Acquire(fs::path(path.string() + ".lock"), program, cancel);
   if (!lock.ok()) return lock.status();

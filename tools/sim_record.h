@@ -63,7 +63,7 @@ std::filesystem::path SimCacheDir(const std::filesystem::path& cache_dir);
 // The default recording of `rig` (6 s of the digging cycle at 15 fps, the SimRecordOptions
 // defaults) in SimCacheDir(cache_dir). Rendered there on first use, with a progress bar on
 // stderr whose lines start with `program`, and reused after that. The file is named after
-// the rig file's name (sim-rig_512-6s-15fps-v1.exvrec), not its content: delete it after
+// the rig file's name (sim-rig_512-6s-15fps-v2.exvrec; v2 added the RGB-D frames), not its content: delete it after
 // editing a rig in place. Two processes sharing the cache (a daemon with --sim and a
 // replaying machine) render it once: the second waits for the first. `cancel` as in
 // SimRecordOptions; a stop while waiting or rendering returns Cancelled.

@@ -62,6 +62,18 @@ std::string MakeRecording() {
       }
       f->mutable_joints()->set_capture_unix_us(capture);
       for (const auto& [name, value] : angles) (*f->mutable_joints()->mutable_positions())[name] = value;
+      if (rig.rgbd) {
+        auto rgbd = *sim->RenderRgbd(*rig.rgbd, angles, sim::DepthNoiseModel::Exact(), capture);
+        v1::RgbdImage* part = f->add_rgbd();
+        part->set_sensor_id(rig.rgbd->id);
+        part->set_capture_unix_us(capture);
+        part->set_width(rgbd.depth_mm.cols);
+        part->set_height(rgbd.depth_mm.rows);
+        part->set_depth_mm(rgbd.depth_mm.data, rgbd.depth_mm.total() * 2);
+        std::vector<std::uint8_t> colour;
+        EXPECT_TRUE(codec.Encode(rgbd.rgb, 90, &colour).ok());
+        part->set_colour_jpeg(colour.data(), colour.size());
+      }
       EXPECT_TRUE(writer->Append(rec).ok());
     }
     EXPECT_TRUE(writer->Close().ok());
@@ -379,6 +391,7 @@ TEST_F(DaemonTest, BadSensorInputIsRejectedWithAReasonAndViewersCarryOn) {
   std::uint64_t seq = 0;
   auto good = [&](size_t i) {
     v1::SensorFrame f = reader->Read(i % kFrames)->frame();
+    f.clear_rgbd();  // cameras and joints are what this test is about
     now += 66666;
     for (auto& im : *f.mutable_images()) im.set_capture_unix_us(now);
     f.mutable_joints()->set_capture_unix_us(now);
@@ -496,6 +509,7 @@ TEST_F(DaemonTest, ASilentCameraIsReportedStaleAndRenderedFromTheOthers) {
   ASSERT_TRUE(codec.Encode(cv::Mat(512, 512, CV_8UC3, cv::Scalar(255, 0, 255)), 90, &magenta).ok());
   auto send = [&](size_t i, bool with_front) {
     v1::SensorFrame f = reader->Read(i % kFrames)->frame();
+    f.clear_rgbd();
     now = std::max(now + 1000, NowUnixUs());
     if (with_front) f.mutable_images(0)->set_jpeg(magenta.data(), magenta.size());
     if (!with_front) f.mutable_images()->erase(f.mutable_images()->begin());  // rig order: front first
@@ -584,6 +598,7 @@ TEST_F(DaemonTest, DepthFramesBecomeDepthMeshesOnTheirStream) {
   // A depth frame of the simulated arm sensor at one instant of the recording.
   auto recording = *RecordingReader::Open(MakeRecording());
   v1::SensorFrame f = recording->Read(2)->frame();
+  f.clear_rgbd();  // rendered here, to compare with the library
   const scene::JointAngles angles(f.joints().positions().begin(), f.joints().positions().end());
   auto device = *scene::EmbreeDevice::Create();
   auto sim = *sim::Simulator::Create(rig, device);
@@ -606,6 +621,7 @@ TEST_F(DaemonTest, DepthFramesBecomeDepthMeshesOnTheirStream) {
   part->set_colour_jpeg(colour.data(), colour.size());
 
   grpc::ClientContext mesh_context;
+  mesh_context.set_deadline(std::chrono::system_clock::now() + 60s);
   auto meshes = ops->StreamDepthMeshes(&mesh_context, v1::DepthMeshRequest());
   grpc::ClientContext context;
   auto stream = ingest->StreamSensorFrames(&context);
@@ -670,6 +686,29 @@ TEST_F(DaemonTest, DepthFramesBecomeDepthMeshesOnTheirStream) {
   EXPECT_EQ(ack.rejections(0).reason(), v1::REJECT_REASON_UNKNOWN_SENSOR);
   stream->WritesDone();
   mesh_context.TryCancel();
+}
+
+// A replayed recording keeps producing depth meshes when it loops: the replayer moves the
+// RGB-D capture times along with the cameras' and joints'.
+TEST_F(DaemonTest, AReplayStreamsDepthMeshesAcrossItsLoops) {
+  StartReplay();
+  auto ops = v1::OperatorView::NewStub(Connect(daemon_->address()));
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + 60s);
+  auto meshes = ops->StreamDepthMeshes(&context, v1::DepthMeshRequest());
+  v1::DepthMesh m;
+  std::int64_t last_capture = 0;
+  std::uint64_t last_sequence = 0;
+  for (int i = 0; i < kFrames + 3; ++i) {
+    ASSERT_TRUE(meshes->Read(&m)) << "mesh " << i;
+    EXPECT_GT(m.sequence(), last_sequence);
+    EXPECT_GT(m.capture_unix_us(), last_capture);
+    EXPECT_GT(m.indices_size(), 0);
+    last_sequence = m.sequence();
+    last_capture = m.capture_unix_us();
+  }
+  context.TryCancel();
+  replayer_->Stop();
 }
 
 TEST_F(DaemonTest, AViewerThatStopsReadingCostsNoMemory) {
