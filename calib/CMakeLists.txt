@@ -1,8 +1,9 @@
-# calib: camera models behind one interface, calibration file I/O and procedures (DLT).
+# calib: camera models behind one interface, calibration file I/O and procedures (DLT, camera pose from points).
 add_library(excaview_calib
   camera_model.cc
   calib_io.cc
   dlt.cc
+  ground_pose.cc
   kannala_brandt_model.cc
   ocam_model.cc
   pinhole_model.cc

@@ -96,6 +96,10 @@ struct MachineLink {
 class MachineModel {
  public:
   static absl::StatusOr<MachineModel> Load(const MachineOptions& options);
+  // No machine at all (a rig without `machine`, e.g. cameras on a car): no links, no joints.
+  // Validate accepts only empty angles, UpperFromLinks returns nothing, so the renderer draws
+  // the dome alone and no camera is ever occluded.
+  static MachineModel None() { return MachineModel(); }
 
   // Every URDF link, parents before children (the root first), with or without meshes.
   const std::vector<MachineLink>& links() const { return links_; }

@@ -251,7 +251,7 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
   std::unique_ptr<Renderer> r(new Renderer());
   r->rig_ = rig;
   r->device_ = std::move(device);
-  auto machine = MachineModel::Load(rig.machine);
+  auto machine = rig.has_machine() ? MachineModel::Load(rig.machine) : MachineModel::None();
   if (!machine.ok()) return machine.status();
   r->machine_ = std::make_unique<MachineModel>(std::move(*machine));
   r->machine_scenes_ = std::make_unique<MachineScenes>(r->device_, *r->machine_);

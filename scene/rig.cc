@@ -209,20 +209,23 @@ absl::StatusOr<Rig> ReadRig(const fs::path& path) {
   rig.path = fs::absolute(path).lexically_normal();
   const fs::path dir = rig.path.parent_path();
 
-  const YAML::Node machine = root["machine"];
-  if (!machine || !machine.IsMap()) return absl::InvalidArgumentError(absl::StrCat(Where(path, root), ": missing 'machine' map"));
-  if (auto s = Unknown(path, machine, {"urdf", "package_dirs", "swing_joint", "occluder_margin_m", "limit_tolerance_rad"}, "machine"); !s.ok()) return s;
-  auto urdf = Get<std::string>(path, machine, "urdf", "machine");
-  if (!urdf.ok()) return urdf.status();
-  rig.machine.urdf = (dir / *urdf).lexically_normal();
-  std::vector<std::string> package_dirs;
-  if (auto s = GetOptional(path, machine, "package_dirs", "machine", &package_dirs); !s.ok()) return s;
-  for (const auto& p : package_dirs) rig.machine.package_dirs.push_back((dir / p).lexically_normal());
-  if (auto s = GetOptional(path, machine, "swing_joint", "machine", &rig.machine.swing_joint); !s.ok()) return s;
-  if (auto s = GetOptional(path, machine, "occluder_margin_m", "machine", &rig.machine.occluder_margin_m); !s.ok()) return s;
-  if (auto s = GetOptional(path, machine, "limit_tolerance_rad", "machine", &rig.machine.limit_tolerance_rad); !s.ok()) return s;
-  if (!(rig.machine.occluder_margin_m >= 0.0f && rig.machine.occluder_margin_m < 2.0f))
-    return absl::InvalidArgumentError(absl::StrCat(Where(path, machine), ": occluder_margin_m must be in [0, 2) m"));
+  // Without `machine` the rig has none (machine.urdf stays empty); the defaults of the other
+  // machine options are then unused.
+  if (const YAML::Node machine = root["machine"]) {
+    if (!machine.IsMap()) return absl::InvalidArgumentError(absl::StrCat(Where(path, machine), ": 'machine' must be a map"));
+    if (auto s = Unknown(path, machine, {"urdf", "package_dirs", "swing_joint", "occluder_margin_m", "limit_tolerance_rad"}, "machine"); !s.ok()) return s;
+    auto urdf = Get<std::string>(path, machine, "urdf", "machine");
+    if (!urdf.ok()) return urdf.status();
+    rig.machine.urdf = (dir / *urdf).lexically_normal();
+    std::vector<std::string> package_dirs;
+    if (auto s = GetOptional(path, machine, "package_dirs", "machine", &package_dirs); !s.ok()) return s;
+    for (const auto& p : package_dirs) rig.machine.package_dirs.push_back((dir / p).lexically_normal());
+    if (auto s = GetOptional(path, machine, "swing_joint", "machine", &rig.machine.swing_joint); !s.ok()) return s;
+    if (auto s = GetOptional(path, machine, "occluder_margin_m", "machine", &rig.machine.occluder_margin_m); !s.ok()) return s;
+    if (auto s = GetOptional(path, machine, "limit_tolerance_rad", "machine", &rig.machine.limit_tolerance_rad); !s.ok()) return s;
+    if (!(rig.machine.occluder_margin_m >= 0.0f && rig.machine.occluder_margin_m < 2.0f))
+      return absl::InvalidArgumentError(absl::StrCat(Where(path, machine), ": occluder_margin_m must be in [0, 2) m"));
+  }
 
   if (const YAML::Node dome = root["dome"]) {
     if (auto s = Unknown(path, dome, {"ground_radius_m", "radius_m", "target_vertices", "ground_share", "outer_ratio", "occlusion_below_ground_m"}, "dome"); !s.ok()) return s;
@@ -254,6 +257,7 @@ absl::StatusOr<Rig> ReadRig(const fs::path& path) {
     rig.cameras.push_back(std::move(*cam));
   }
   if (const YAML::Node rgbd = root["rgbd"]) {
+    if (!rig.has_machine()) return absl::InvalidArgumentError(absl::StrCat(Where(path, rgbd), ": an rgbd sensor sits on a machine link, but the rig has no 'machine'"));
     auto sensor = ParseRgbd(rig.path, rgbd);
     if (!sensor.ok()) return sensor.status();
     rig.rgbd = std::move(*sensor);
@@ -274,14 +278,16 @@ absl::Status WriteRig(const Rig& rig, const fs::path& path) {
   auto rel = [&](const fs::path& p) { return fs::relative(p, dir).generic_string(); };
   YAML::Emitter out;
   out << YAML::BeginMap;
-  out << YAML::Key << "machine" << YAML::Value << YAML::BeginMap;
-  out << YAML::Key << "urdf" << YAML::Value << rel(rig.machine.urdf);
-  out << YAML::Key << "package_dirs" << YAML::Value << YAML::Flow << YAML::BeginSeq;
-  for (const auto& p : rig.machine.package_dirs) out << rel(p);
-  out << YAML::EndSeq;
-  out << YAML::Key << "swing_joint" << YAML::Value << rig.machine.swing_joint;
-  out << YAML::Key << "occluder_margin_m" << YAML::Value << Num(std::round(rig.machine.occluder_margin_m * 1e6) / 1e6);
-  out << YAML::EndMap;
+  if (rig.has_machine()) {
+    out << YAML::Key << "machine" << YAML::Value << YAML::BeginMap;
+    out << YAML::Key << "urdf" << YAML::Value << rel(rig.machine.urdf);
+    out << YAML::Key << "package_dirs" << YAML::Value << YAML::Flow << YAML::BeginSeq;
+    for (const auto& p : rig.machine.package_dirs) out << rel(p);
+    out << YAML::EndSeq;
+    out << YAML::Key << "swing_joint" << YAML::Value << rig.machine.swing_joint;
+    out << YAML::Key << "occluder_margin_m" << YAML::Value << Num(std::round(rig.machine.occluder_margin_m * 1e6) / 1e6);
+    out << YAML::EndMap;
+  }
   out << YAML::Key << "dome" << YAML::Value << YAML::Flow << YAML::BeginMap
       << YAML::Key << "ground_radius_m" << YAML::Value << Num(rig.dome.ground_radius_m)
       << YAML::Key << "radius_m" << YAML::Value << Num(rig.dome.radius_m)

@@ -21,6 +21,10 @@
 //     depth_range_m: [0.3, 10]
 //     mesh: {step: 2, jump_abs_m: 0.05, jump_rel_per_px: 0.01, max_joint_skew_ms: 40, keep_ms: 1000}
 //
+// `machine` is optional: a rig without it (cameras on a car, a pole, a test stand) has no
+// machine model; the renderer draws only the dome and every camera sees every dome vertex in
+// its field of view. Such a rig cannot have an `rgbd` section (its sensor sits on a link).
+//
 // The camera frame is x right, y down, z forward; `upper_from_cam` places it in the upper frame
 // (roll, pitch, yaw applied as R = Rz(yaw) Ry(pitch) Rx(roll), as URDF does).
 #pragma once
@@ -56,13 +60,14 @@ struct BlendOptions {
 
 struct Rig {
   std::filesystem::path path;
-  MachineOptions machine;
+  MachineOptions machine;  // machine.urdf empty: the rig has no machine
   DomeOptions dome;
   BlendOptions blend;
   std::vector<RigCamera> cameras;
   // The depth sensor on the arm, if the rig has one (section `rgbd`, docs/RIG.md).
   std::optional<RgbdSensor> rgbd;
 
+  bool has_machine() const { return !machine.urdf.empty(); }
   // Index of the camera with this id, or -1.
   int FindCamera(const std::string& id) const;
 };

@@ -1,4 +1,8 @@
 // excaview-calib: the calibration procedures, one subcommand each.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <string>
 #include <vector>
@@ -6,7 +10,10 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "calib/calib_io.h"
 #include "calib/dlt.h"
+#include "calib/ground_pose.h"
+#include "calib/rigid.h"
 #include "tools/cli_args.h"
 
 namespace excaview::tools {
@@ -19,6 +26,9 @@ Usage: excaview-calib SUBCOMMAND [options]   (excaview-calib SUBCOMMAND --help f
 Subcommands:
   dlt --pairs FILE.csv       projection matrix of a perspective camera from >= 6 3D-2D point
                              pairs (direct linear transform); prints JSON
+  ground-pose --pairs FILE.csv --camera FILE
+                             pose of a calibrated (fisheye) camera from >= 4 3D-2D point
+                             pairs, e.g. marks on the ground; prints JSON
 
 Not yet available:
   extrinsics                 fisheye extrinsics from a ground pattern
@@ -41,6 +51,29 @@ Output (stdout, one line of JSON):
 P maps (X, Y, Z, 1) to homogeneous pixels, scaled so that the first three entries of its last
 row have unit norm and the points have positive depth; rms_px is the root mean square
 reprojection distance in pixels.
+)";
+
+constexpr char kGroundPoseUsage[] = R"(excaview-calib ground-pose: the pose of a calibrated camera
+from known 3D points (typically marks on the ground, z = 0) and their pixels.
+
+Options:
+  --pairs FILE.csv           header X,Y,Z,u,v, then one pair a line: world point (metres, any
+                             right-handed frame, e.g. the upper frame) and its pixel in the raw
+                             camera image (u = column, v = row, pixel centres at +0.5); at least
+                             4 pairs, not on one line (6 if they do not lie on one plane)
+  --camera FILE              the camera's calibration: OpenCV fisheye YAML (.yaml, .yml) or
+                             OCamCalib calib_results.txt (.txt)
+  --model opencv_fisheye|ocam
+                             the calibration's kind when the extension does not tell
+  --help                     this text
+
+Output (stdout, one line of JSON):
+  {"world_from_cam": {"xyz": [x, y, z], "rpy_deg": [r, p, y]}, "rms_px": x, "max_px": x,
+   "rms_deg": x, "max_deg": x, "worst_pair": i, "points": n}
+world_from_cam places the optical camera frame (x right, y down, z forward) in the points'
+frame, in the rig file's convention (R = Rz(yaw) Ry(pitch) Rx(roll)): with points in the upper
+frame it is the camera's upper_from_cam. rms/max are reprojection errors in pixels and the same
+as ray angles in degrees; worst_pair counts data rows from 1.
 )";
 
 // Subcommands the design plans; naming them apart from typos tells the user they are coming.
@@ -86,6 +119,87 @@ absl::Status RunDlt(int argc, char** argv) {
   return absl::OkStatus();
 }
 
+absl::StatusOr<calib::CameraModel> ReadCameraModel(const std::string& path, std::string kind) {
+  if (kind.empty()) {
+    const std::string ext = std::filesystem::path(path).extension().string();
+    if (ext == ".yaml" || ext == ".yml") kind = "opencv_fisheye";
+    else if (ext == ".txt") kind = "ocam";
+    else {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "ground-pose: cannot tell the calibration kind of '", path,
+          "' from its extension; give --model opencv_fisheye or --model ocam"));
+    }
+  }
+  if (kind == "opencv_fisheye") {
+    auto model = calib::ReadOpenCvFisheyeYaml(path);
+    if (!model.ok()) return model.status();
+    return calib::CameraModel(*model);
+  }
+  if (kind == "ocam") {
+    auto model = calib::ReadOCamCalib(path);
+    if (!model.ok()) return model.status();
+    return calib::CameraModel(*model);
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat("ground-pose: --model: opencv_fisheye or ocam, got '", kind, "'"));
+}
+
+absl::Status RunGroundPose(int argc, char** argv) {
+  auto parsed = CliArgs::Parse(argc, argv, {"pairs", "camera", "model"}, {"help", "h"});
+  if (!parsed.ok()) return parsed.status();
+  const CliArgs& args = *parsed;
+  if (args.Has("help") || args.Has("h")) {
+    std::cout << kGroundPoseUsage;
+    return absl::OkStatus();
+  }
+  if (!args.positional().empty()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("ground-pose: unexpected argument '", args.positional()[0], "'"));
+  }
+  const std::string path = args.Get("pairs");
+  if (path.empty()) return absl::InvalidArgumentError("ground-pose: --pairs FILE.csv is required");
+  const std::string camera = args.Get("camera");
+  if (camera.empty()) return absl::InvalidArgumentError("ground-pose: --camera FILE is required");
+  auto model = ReadCameraModel(camera, args.Get("model"));
+  if (!model.ok()) return model.status();
+  auto pairs = calib::ReadPointPairsCsv(path);
+  if (!pairs.ok()) return pairs.status();
+  std::vector<Eigen::Vector3d> world;
+  std::vector<Eigen::Vector2d> pixels;
+  for (const calib::PointPair& pair : *pairs) {
+    world.push_back(pair.world);
+    pixels.push_back(pair.pixel);
+  }
+  auto pose = calib::SolveCameraPose(*model, world, pixels);
+  if (!pose.ok()) {
+    // A pair number is more use with its line in the file.
+    std::string message(pose.status().message());
+    constexpr std::string_view kPair = "pair ";
+    if (message.starts_with(kPair)) {
+      int index = 0;
+      if (std::sscanf(message.c_str() + kPair.size(), "%d", &index) == 1 && index >= 1 &&
+          index <= static_cast<int>(pairs->size())) {
+        message = absl::StrCat(path, ":", (*pairs)[index - 1].line, ": ", message);
+        return absl::Status(pose.status().code(), message);
+      }
+    }
+    return absl::Status(pose.status().code(), absl::StrCat(path, ": ", message));
+  }
+  const Eigen::Vector3d xyz = pose->world_from_cam.translation();
+  const Eigen::Vector3d rpy = calib::RpyFromRotation(pose->world_from_cam.linear()) * (180.0 / M_PI);
+  // JSON has no infinity: a point the solved camera cannot image makes the pixel errors null.
+  auto number = [](double v) { return std::isfinite(v) ? absl::StrFormat("%.6g", v) : std::string("null"); };
+  const auto worst = std::max_element(pose->residuals_px.begin(), pose->residuals_px.end());
+  std::cout << absl::StrFormat(
+      "{\"world_from_cam\": {\"xyz\": [%.9g, %.9g, %.9g], \"rpy_deg\": [%.9g, %.9g, %.9g]}, "
+      "\"rms_px\": %s, \"max_px\": %s, \"rms_deg\": %.6g, \"max_deg\": %.6g, "
+      "\"worst_pair\": %d, \"points\": %d}\n",
+      xyz.x(), xyz.y(), xyz.z(), rpy.x(), rpy.y(), rpy.z(), number(pose->rms_px), number(pose->max_px),
+      pose->rms_deg, pose->max_deg, static_cast<int>(worst - pose->residuals_px.begin()) + 1,
+      pose->points);
+  return absl::OkStatus();
+}
+
 absl::Status Run(int argc, char** argv) {
   if (argc < 2) return absl::InvalidArgumentError("missing subcommand (see --help)");
   const std::string command = argv[1];
@@ -95,10 +209,11 @@ absl::Status Run(int argc, char** argv) {
   }
   // The subcommand's own parser sees it as argv[0], the program name.
   if (command == "dlt") return RunDlt(argc - 1, argv + 1);
+  if (command == "ground-pose") return RunGroundPose(argc - 1, argv + 1);
   for (const char* planned : kPlanned) {
     if (command == planned) {
       return absl::InvalidArgumentError(absl::StrCat(
-          "subcommand '", command, "' is not available yet; only 'dlt' is (see --help)"));
+          "subcommand '", command, "' is not available yet; only 'dlt' and 'ground-pose' are (see --help)"));
     }
   }
   return absl::InvalidArgumentError(

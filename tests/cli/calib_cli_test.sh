@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# excaview-calib's command line: dlt on exact pairs gives the true camera as JSON; bad input is
+# excaview-calib's command line: dlt and ground-pose on exact pairs give the true camera as JSON; bad input is
 # a clear error with exit code 2, never a crash or a silent answer.
 set -uo pipefail
 calib="$1"
@@ -58,5 +58,55 @@ expect_error "$tmp/five.csv: DLT needs at least 6 point pairs, got 5" dlt --pair
 expect_error "$tmp/row.csv:6: column Z: 'oops' is not a number" dlt --pairs "$tmp/row.csv"
 awk -F, 'NR <= 2 || $3 == 6' "$good" > "$tmp/plane.csv"
 expect_error "coplanar" dlt --pairs "$tmp/plane.csv"
+
+# ground-pose: a fisheye (front.yaml of the real svs_real_4cam calibrations) 1 m above the
+# ground looking straight down, image right = -Y, image down = -X: exact pixels of a ground grid.
+yaml="$(dirname "${BASH_SOURCE[0]}")/../data/svs_real_4cam/yaml/front.yaml"
+ground="$tmp/ground.csv"
+{
+  echo "X,Y,Z,u,v"
+  for x in -1.5 -1 -0.5 0 0.5 1 1.5; do for y in -1.5 -1 -0.5 0.25 0.5 1 1.5; do
+    awk -v X="$x" -v Y="$y" 'BEGIN {
+      fx = 302.45305983229298; fy = 320.74618594392325; cx = 496.64001463163459; cy = 331.19980984361649
+      k1 = -0.043735601598704078; k2 = 0.021692522970939803; k3 = -0.026388839028513571; k4 = 0.0084123126605702321
+      px = -Y; py = -X; pz = 1; r = sqrt(px * px + py * py); t = atan2(r, pz); t2 = t * t
+      td = t * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+      printf "%s,%s,0,%.10f,%.10f\n", X, Y, fx * px / r * td + cx + 0.5, fy * py / r * td + cy + 0.5 }'
+  done; done
+} > "$ground"
+out="$("$calib" ground-pose --pairs "$ground" --camera "$yaml" 2>&1)"; rc=$?
+if [ "$rc" -ne 0 ] || ! python3 - "$out" <<'EOF2'
+import json, math, sys
+d = json.loads(sys.argv[1])
+assert set(d) == {"world_from_cam", "rms_px", "max_px", "rms_deg", "max_deg", "worst_pair", "points"}, d.keys()
+assert d["points"] == 49 and d["rms_px"] < 1e-6 and d["max_deg"] < 1e-6, d
+assert all(abs(a - b) < 1e-6 for a, b in zip(d["world_from_cam"]["xyz"], [0, 0, 1])), d
+r, p, y = (math.radians(a) for a in d["world_from_cam"]["rpy_deg"])
+# The camera's z axis (third column of Rz Ry Rx) must point down, its x axis along -Y.
+z_axis = [math.cos(y) * math.sin(p) * math.cos(r) + math.sin(y) * math.sin(r),
+          math.sin(y) * math.sin(p) * math.cos(r) - math.cos(y) * math.sin(r), math.cos(p) * math.cos(r)]
+x_axis = [math.cos(y) * math.cos(p), math.sin(y) * math.cos(p), -math.sin(p)]
+assert all(abs(a - b) < 1e-6 for a, b in zip(z_axis, [0, 0, -1])), z_axis
+assert all(abs(a - b) < 1e-6 for a, b in zip(x_axis, [0, -1, 0])), x_axis
+EOF2
+then
+  echo "FAIL: ground-pose on exact pairs: rc=$rc, output: $out"; failures=$((failures + 1))
+fi
+if ! "$calib" --help | grep -q "^  ground-pose "; then
+  echo "FAIL: --help does not list ground-pose"; failures=$((failures + 1))
+fi
+expect_error "ground-pose: --camera FILE is required" ground-pose --pairs "$ground"
+expect_error "ground-pose: --pairs FILE.csv is required" ground-pose --camera "$yaml"
+expect_error "cannot tell the calibration kind of '$tmp/cam.bin'" ground-pose --pairs "$ground" --camera "$tmp/cam.bin"
+expect_error "cannot open '$tmp/missing.yaml'" ground-pose --pairs "$ground" --camera "$tmp/missing.yaml"
+head -n 4 "$ground" > "$tmp/three.csv"
+expect_error "$tmp/three.csv: a camera pose needs at least 4 point pairs, got 3" \
+  ground-pose --pairs "$tmp/three.csv" --camera "$yaml"
+awk -F, 'NR == 1 || $1 == "0"' "$ground" > "$tmp/line.csv"
+expect_error "$tmp/line.csv: degenerate configuration: the 7 world points lie on one line" \
+  ground-pose --pairs "$tmp/line.csv" --camera "$yaml"
+{ head -n 3 "$ground"; echo "0.1,0.2,0,2000,10"; tail -n 5 "$ground"; } > "$tmp/off.csv"
+expect_error "$tmp/off.csv:4: pair 3: pixel (2000, 10) is outside the 960x640 image" \
+  ground-pose --pairs "$tmp/off.csv" --camera "$yaml"
 
 if [ "$failures" -eq 0 ]; then echo "calib CLI: all checks passed"; else exit 1; fi
