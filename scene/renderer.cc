@@ -488,6 +488,11 @@ void Renderer::TraceDomeTile(const PixelRays& rays, int x0, int y0, RTCIntersect
   ProjectTile(out->has_point, out->prims, out->bary_u, out->bary_v, &out->proj);
 }
 
+const CameraMask* Renderer::AllowedCameras(const FrameState& frame, RenderMode mode) const {
+  if (mode == RenderMode::kProposed) return frame.triangle_mask.data();
+  return (frame.conventional_triangle_mask.empty() ? fov_triangle_mask_ : frame.conventional_triangle_mask).data();
+}
+
 void Renderer::RasterDomeTile(const DomeRaster& raster, const PixelRays& rays, int x0, int y0, DomeTile* out) const {
   for (int i = 0; i < 16; ++i) {
     const int x = x0 + i % kTile, y = y0 + i / kTile;
@@ -508,11 +513,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
                             const VirtualCamera& view, const RenderOptions& options, cv::Mat* rgb,
                             const DomeRaster* raster) const {
   const PixelRays rays(view, upper_from_view);
-  const CameraMask* tri_mask =
-      (options.mode == RenderMode::kProposed        ? frame.triangle_mask
-       : frame.conventional_triangle_mask.empty() ? fov_triangle_mask_
-                                                  : frame.conventional_triangle_mask)
-          .data();
+  const CameraMask* tri_mask = AllowedCameras(frame, options.mode);
   const bool draw_machine = options.arm != ArmStyle::kHidden;
   const int ghost = static_cast<int>(std::lround(options.ghost_opacity * 256.0f));
 
@@ -621,11 +622,7 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
   const VirtualCamera& view = cache->view;
   const Eigen::Isometry3d upper_from_view(cache->upper_from_view);
   const PixelRays rays(view, upper_from_view);
-  const CameraMask* tri_mask =
-      (options.mode == RenderMode::kProposed        ? frame.triangle_mask
-       : frame.conventional_triangle_mask.empty() ? fov_triangle_mask_
-                                                  : frame.conventional_triangle_mask)
-          .data();
+  const CameraMask* tri_mask = AllowedCameras(frame, options.mode);
   const bool draw_machine = options.arm != ArmStyle::kHidden;
   const int ghost = static_cast<int>(std::lround(options.ghost_opacity * 256.0f));
   const int to16 = 4 - cache->uv_shift;

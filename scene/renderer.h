@@ -153,6 +153,9 @@ class Renderer {
   // Traces one tile's 16 rays against the dome (`packet` keeps them) and projects the hits.
   void TraceDomeTile(const PixelRays& rays, int x0, int y0, RTCIntersectContext* context, TilePacket* packet,
                      DomeTile* out) const;
+  // Per dome triangle, the cameras a pixel may blend in `mode` (the frame's usable cameras
+  // only).
+  const CameraMask* AllowedCameras(const FrameState& frame, RenderMode mode) const;
   // The dome hits of one tile from the rasterised dome: triangle, distance, barycentrics.
   void RasterDomeTile(const DomeRaster& raster, const PixelRays& rays, int x0, int y0, DomeTile* out) const;
   // Maps the dome hits of one 4 x 4 tile (triangle and barycentric coordinates) into every
