@@ -386,6 +386,7 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
       RenderDirect(frame, upper_from_view, view, options, rgb, &cache->raster);
       return;
     }
+    // Held: the previous frame was this view, drawn from the raster, which is still current.
     BuildViewCache(view, upper_from_view, cache);
   }
   RenderCached(frame, options, cache, rgb);
@@ -746,9 +747,8 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
   cache->body_depth.assign(n, std::numeric_limits<float>::infinity());
   const PixelRays rays(view, upper_from_view);
   const Eigen::Isometry3f view_from_upper = upper_from_view.inverse().cast<float>();
-  // Which triangle each pixel sees, drawn rather than traced; the ray through the pixel's
-  // centre then gives the hit on that triangle exactly as a traced ray would.
-  cache->raster.Draw(dome_, view, view_from_upper);
+  // Which triangle each pixel sees comes from the raster the view's first frame drew; the ray
+  // through the pixel's centre then gives the hit on that triangle as a traced ray would.
   const int tiles_x = (view.width + kTile - 1) / kTile;
   const int tiles_y = (view.height + kTile - 1) / kTile;
   // The fixed body is traced only where its bounding spheres can be.

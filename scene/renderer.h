@@ -145,6 +145,8 @@ class Renderer {
   void RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view, const VirtualCamera& view,
                     const RenderOptions& options, cv::Mat* rgb, const DomeRaster* raster = nullptr) const;
   void RenderCached(const FrameState& frame, const RenderOptions& options, ViewCache* cache, cv::Mat* rgb) const;
+  // Reads cache->raster, which must hold this view's dome: a view gets its cache on its second
+  // frame, and its first drew the raster.
   void BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const;
   struct TileProjections;
   struct PixelRays;
