@@ -4,6 +4,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -79,18 +81,26 @@ as ray angles in degrees; worst_pair counts data rows from 1.
 // Subcommands the design plans; naming them apart from typos tells the user they are coming.
 constexpr const char* kPlanned[] = {"extrinsics", "hand-eye"};
 
-absl::Status RunDlt(int argc, char** argv) {
-  auto parsed = CliArgs::Parse(argc, argv, {"pairs"}, {"help", "h"});
+// A subcommand's options; nullopt after printing its usage for --help / -h.
+absl::StatusOr<std::optional<CliArgs>> ParseSubcommand(const char* name, int argc, char** argv,
+                                                       const std::set<std::string>& with_value, const char* usage) {
+  auto parsed = CliArgs::Parse(argc, argv, with_value, {"help", "h"});
   if (!parsed.ok()) return parsed.status();
-  const CliArgs& args = *parsed;
-  if (args.Has("help") || args.Has("h")) {
-    std::cout << kDltUsage;
-    return absl::OkStatus();
+  if (parsed->Has("help") || parsed->Has("h")) {
+    std::cout << usage;
+    return std::nullopt;
   }
-  if (!args.positional().empty()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("dlt: unexpected argument '", args.positional()[0], "'"));
+  if (!parsed->positional().empty()) {
+    return absl::InvalidArgumentError(absl::StrCat(name, ": unexpected argument '", parsed->positional()[0], "'"));
   }
+  return *std::move(parsed);
+}
+
+absl::Status RunDlt(int argc, char** argv) {
+  auto parsed = ParseSubcommand("dlt", argc, argv, {"pairs"}, kDltUsage);
+  if (!parsed.ok()) return parsed.status();
+  if (!parsed->has_value()) return absl::OkStatus();
+  const CliArgs& args = **parsed;
   const std::string path = args.Get("pairs");
   if (path.empty()) return absl::InvalidArgumentError("dlt: --pairs FILE.csv is required");
 
@@ -145,17 +155,10 @@ absl::StatusOr<calib::CameraModel> ReadCameraModel(const std::string& path, std:
 }
 
 absl::Status RunGroundPose(int argc, char** argv) {
-  auto parsed = CliArgs::Parse(argc, argv, {"pairs", "camera", "model"}, {"help", "h"});
+  auto parsed = ParseSubcommand("ground-pose", argc, argv, {"pairs", "camera", "model"}, kGroundPoseUsage);
   if (!parsed.ok()) return parsed.status();
-  const CliArgs& args = *parsed;
-  if (args.Has("help") || args.Has("h")) {
-    std::cout << kGroundPoseUsage;
-    return absl::OkStatus();
-  }
-  if (!args.positional().empty()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("ground-pose: unexpected argument '", args.positional()[0], "'"));
-  }
+  if (!parsed->has_value()) return absl::OkStatus();
+  const CliArgs& args = **parsed;
   const std::string path = args.Get("pairs");
   if (path.empty()) return absl::InvalidArgumentError("ground-pose: --pairs FILE.csv is required");
   const std::string camera = args.Get("camera");

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include "calib/calib_io.h"
+#include "rig_file_fixture.h"
 #include "calib/rigid.h"
 #include "scene/rig.h"
 
@@ -32,20 +33,7 @@ constexpr char kRgbd[] = R"(rgbd:
   mesh: {step: 4, jump_abs_m: 0.08, jump_rel_per_px: 0.02, max_joint_skew_ms: 25, keep_ms: 500}
 )";
 
-class RgbdRigTest : public ::testing::Test {
- protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("excaview_rgbd_rig_test_" + std::to_string(::getpid()));
-    fs::create_directories(dir_ / "cams");
-    ASSERT_TRUE(calib::WriteOCamCalib(calib::MakeEquidistantOCam(256, 256, 185.0, 125.0), dir_ / "cams/a.txt").ok());
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-  fs::path Write(const std::string& name, const std::string& text) {
-    std::ofstream(dir_ / name) << text;
-    return dir_ / name;
-  }
-  fs::path dir_;
-};
+using RgbdRigTest = RigFileTest;
 
 TEST_F(RgbdRigTest, SectionIsOptional) {
   auto rig = ReadRig(Write("plain.yaml", kRigWithoutRgbd));

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include "calib/calib_io.h"
+#include "rig_file_fixture.h"
 #include "scene/virtual_camera.h"
 
 namespace excaview::scene {
@@ -13,22 +14,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-class RigFileTest : public ::testing::Test {
- protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("excaview_rig_test_" + std::to_string(::getpid()));
-    fs::create_directories(dir_ / "cams");
-    ASSERT_TRUE(calib::WriteOCamCalib(calib::MakeEquidistantOCam(256, 256, 185.0, 125.0), dir_ / "cams/a.txt").ok());
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
-  fs::path Write(const std::string& name, const std::string& text) {
-    std::ofstream(dir_ / name) << text;
-    return dir_ / name;
-  }
-
-  fs::path dir_;
-};
 
 constexpr char kGoodRig[] = R"(machine:
   urdf: zx200/urdf/zx200.urdf
