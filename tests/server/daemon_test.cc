@@ -2,10 +2,13 @@
 // machine API, operator clients view over the operator API.
 #include "server/daemon.h"
 
+#include <cstdio>
 #include <fstream>
 #include <future>
 #include <optional>
 #include <thread>
+
+#include <unistd.h>
 
 #include <grpcpp/generic/generic_stub.h>
 #include <grpcpp/grpcpp.h>
@@ -31,10 +34,13 @@ const std::string kRig = std::string(EXCAVIEW_ASSETS_DIR) + "/sim_rig/rig_512.ya
 constexpr int kFrames = 6;
 constexpr double kStartS = 7.0, kFps = 15.0;
 
-// Renders a short digging sequence of the 512 px rig into a recording, once per test binary.
+// Renders a short digging sequence of the 512 px rig into a recording, once per test process.
+// ctest runs each test in its own process, two at a time, so the file name carries the pid: a
+// shared name let one process read the file while another was rewriting it.
 std::string MakeRecording() {
   static const std::string path = [] {
-    const std::string p = ::testing::TempDir() + "/daemon_test.exvrec";
+    const std::string p =
+        ::testing::TempDir() + "/daemon_test_" + std::to_string(::getpid()) + ".exvrec";
     auto device = *scene::EmbreeDevice::Create();
     auto rig = *scene::ReadRig(kRig);
     auto sim = *sim::Simulator::Create(rig, device);
@@ -79,6 +85,11 @@ std::string MakeRecording() {
     EXPECT_TRUE(writer->Close().ok());
     return p;
   }();
+  struct RemoveAtExit {
+    std::string path;
+    ~RemoveAtExit() { std::remove(path.c_str()); }
+  };
+  static const RemoveAtExit remove_at_exit{path};
   return path;
 }
 
