@@ -4,6 +4,8 @@ add_library(excaview_sim
   simulator.cc
   sim_rig.cc
   fidelity.cc
+  planar_texture.cc
+  calib_scene.cc
 )
 target_include_directories(excaview_sim PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(excaview_sim PRIVATE

@@ -222,6 +222,10 @@ Eigen::Vector3f Site::SunDirection() { return Eigen::Vector3f(0.35f, 0.25f, 0.9f
 float Site::Lighting(const Eigen::Vector3f& n) { return 0.45f + 0.55f * std::max(0.0f, n.dot(SunDirection())); }
 
 Eigen::Vector3f Site::GroundAlbedo(float x, float y, float footprint_m) const {
+  for (const GroundDecal& decal : spec_.decals) {
+    float albedo = 0.0f;
+    if (decal.Sample(x, y, footprint_m, &albedo)) return Eigen::Vector3f::Constant(albedo);
+  }
   const ClothSpec& cloth = spec_.cloth;
   const float cx = static_cast<float>(cloth.center.x()), cy = static_cast<float>(cloth.center.y());
   const float sq = static_cast<float>(cloth.square_m);

@@ -16,6 +16,7 @@
 #include <Eigen/Geometry>
 
 #include "scene/embree_device.h"
+#include "sim/planar_texture.h"
 
 namespace excaview::sim {
 
@@ -53,6 +54,9 @@ struct SiteSpec {
   double ground_half_size_m = 80.0;
   double detail_ground_half_size_m = 11.0;  // the fine ground grid (holds the pit)
   double detail_spacing_m = 0.05;
+  // Flat patterns lying on the ground (calibration markers, boards): grey albedo that replaces
+  // the ground's and the cloth's where a decal lies; the first decal that covers a point wins.
+  std::vector<GroundDecal> decals;
 
   static SiteSpec Default();
   // The site as JSON (cloth, pit, obstacles), for --describe-site and the docs.

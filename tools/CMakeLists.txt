@@ -19,7 +19,8 @@ target_link_libraries(excaview-sim PRIVATE excaview_sim excaview_sim_record exca
                       excaview_warnings)
 
 add_executable(excaview-calib calib_main.cc)
-target_link_libraries(excaview-calib PRIVATE excaview_calib excaview_cli_args absl::strings absl::str_format excaview_warnings)
+target_link_libraries(excaview-calib PRIVATE excaview_calib excaview_scene excaview_cli_args absl::strings absl::str_format
+                      excaview_warnings)
 
 add_executable(excaview-server server_main.cc)
 target_link_libraries(excaview-server PRIVATE excaview_server excaview_sim_record excaview_cli_args absl::strings

@@ -12,10 +12,17 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
+#include "calib/aruco_detect.h"
 #include "calib/calib_io.h"
 #include "calib/dlt.h"
+#include "calib/ground_markers.h"
 #include "calib/ground_pose.h"
 #include "calib/rigid.h"
+#include "scene/image_io.h"
+#include "scene/machine_model.h"
+#include "scene/rig.h"
 #include "tools/cli_args.h"
 
 namespace excaview::tools {
@@ -31,10 +38,13 @@ Subcommands:
   ground-pose --pairs FILE.csv --camera FILE
                              pose of a calibrated (fisheye) camera from >= 4 3D-2D point
                              pairs, e.g. marks on the ground; prints JSON
+  extrinsics --rig RIG.yaml --layout LAYOUT.yaml --images A.jpg,B.jpg,... -o OUT.yaml
+                             every fisheye's pose on the machine from ArUco markers lying on
+                             the ground at known places; writes the rig, prints a JSON report
 
 Not yet available:
-  extrinsics                 fisheye extrinsics from a ground pattern
   hand-eye                   RGB-D hand-eye and robot-world calibration from ArUco markers
+  intrinsics                 fisheye intrinsics from checkerboard images
 
 See docs/CALIBRATION.md.
 )";
@@ -78,8 +88,30 @@ frame it is the camera's upper_from_cam. rms/max are reprojection errors in pixe
 as ray angles in degrees; worst_pair counts data rows from 1.
 )";
 
+constexpr char kExtrinsicsUsage[] = R"(excaview-calib extrinsics: the pose of every fisheye camera of a
+rig on the machine, from ArUco markers lying on the ground at known places around it.
+
+Options:
+  --rig RIG.yaml             the rig: its cameras' ids, order and calibrations (docs/RIG.md)
+  --layout LAYOUT.yaml       the markers: dictionary, and each marker's id, side, centre and yaw
+                             on the ground in the base frame (docs/CALIBRATION.md)
+  --images A,B,...           one raw image per camera, in the rig's camera order
+  -o, --output OUT.yaml      the rig with the cameras' upper_from_cam replaced by the poses found
+  --swing-deg A              the swing angle while the images were taken (default 0): the layout
+                             is in the base frame, the cameras sit in the upper frame
+  --min-corners N            fewer marker corners in a camera is an error (default 8, at least 4)
+  --help                     this text
+
+Output: the rig file, progress per camera on stderr, and on stdout one line of JSON:
+  {"cameras": [{"id": s, "upper_from_cam": {"xyz": [...], "rpy_deg": [...]}, "rms_px": x,
+    "max_px": x, "markers": [ids], "corners": n, "dropped": [ids], "not_in_layout": [ids]}, ...],
+   "seams": [{"cameras": [a, b], "corners": n, "mean_m": x, "max_m": x}, ...]}
+seams: for each pair of cameras that detected the same marker corner, the distance on the
+ground between the two cameras' back-projections of that corner.
+)";
+
 // Subcommands the design plans; naming them apart from typos tells the user they are coming.
-constexpr const char* kPlanned[] = {"extrinsics", "hand-eye"};
+constexpr const char* kPlanned[] = {"hand-eye", "intrinsics"};
 
 // A subcommand's options; nullopt after printing its usage for --help / -h.
 absl::StatusOr<std::optional<CliArgs>> ParseSubcommand(const char* name, int argc, char** argv,
@@ -203,6 +235,128 @@ absl::Status RunGroundPose(int argc, char** argv) {
   return absl::OkStatus();
 }
 
+std::string PoseJson(const Eigen::Isometry3d& pose) {
+  const Eigen::Vector3d xyz = pose.translation();
+  const Eigen::Vector3d rpy = calib::RpyFromRotation(pose.linear()) * (180.0 / M_PI);
+  return absl::StrFormat("{\"xyz\": [%.9g, %.9g, %.9g], \"rpy_deg\": [%.9g, %.9g, %.9g]}", xyz.x(), xyz.y(), xyz.z(),
+                         rpy.x(), rpy.y(), rpy.z());
+}
+
+std::string IdsJson(const std::vector<int>& ids) { return absl::StrCat("[", absl::StrJoin(ids, ", "), "]"); }
+
+// An integer option: absent gives `fallback`.
+absl::StatusOr<int> GetInt(const CliArgs& args, const std::string& name, int fallback, const char* subcommand) {
+  auto value = args.GetDouble(name, fallback);
+  if (!value.ok()) return value.status();
+  if (*value != std::floor(*value) || std::abs(*value) > 1e9) {
+    return absl::InvalidArgumentError(absl::StrCat(subcommand, ": --", name, " needs a whole number"));
+  }
+  return static_cast<int>(*value);
+}
+
+absl::Status RunExtrinsics(int argc, char** argv) {
+  auto parsed = ParseSubcommand("extrinsics", argc, argv,
+                                {"rig", "layout", "images", "o", "output", "swing-deg", "min-corners"}, kExtrinsicsUsage);
+  if (!parsed.ok()) return parsed.status();
+  if (!parsed->has_value()) return absl::OkStatus();
+  const CliArgs& args = **parsed;
+  const std::string rig_path = args.Get("rig");
+  const std::string layout_path = args.Get("layout");
+  const std::string output = args.Get("output", args.Get("o"));
+  if (rig_path.empty()) return absl::InvalidArgumentError("extrinsics: --rig RIG.yaml is required");
+  if (layout_path.empty()) return absl::InvalidArgumentError("extrinsics: --layout LAYOUT.yaml is required");
+  if (!args.Has("images")) return absl::InvalidArgumentError("extrinsics: --images A,B,... is required");
+  if (output.empty()) return absl::InvalidArgumentError("extrinsics: -o OUT.yaml is required");
+  auto swing_deg = args.GetDouble("swing-deg", 0.0);
+  if (!swing_deg.ok()) return swing_deg.status();
+  auto min_corners = GetInt(args, "min-corners", 8, "extrinsics");
+  if (!min_corners.ok()) return min_corners.status();
+  if (*min_corners < 4) return absl::InvalidArgumentError("extrinsics: --min-corners must be at least 4");
+
+  auto rig = scene::ReadRig(rig_path);
+  if (!rig.ok()) return rig.status();
+  auto layout = calib::ReadMarkerLayout(layout_path);
+  if (!layout.ok()) return layout.status();
+  const std::vector<std::string> images = absl::StrSplit(args.Get("images"), ',');
+  if (images.size() != rig->cameras.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("extrinsics: --images names ", images.size(), " images, the rig has ",
+                                                   rig->cameras.size(), " cameras (",
+                                                   absl::StrJoin(rig->cameras, ", ", [](std::string* out, const scene::RigCamera& c) {
+                                                     out->append(c.id);
+                                                   }),
+                                                   "); give one per camera in that order"));
+  }
+
+  // The layout is in the base frame; the rig places cameras in the upper frame.
+  const Eigen::Isometry3d upper_from_base = scene::MachineModel::BaseFromUpper(*swing_deg * M_PI / 180.0).inverse();
+  // Every image is read before any is worked on: a wrong path fails at once.
+  std::vector<cv::Mat> pictures;
+  for (size_t c = 0; c < rig->cameras.size(); ++c) {
+    const scene::RigCamera& cam = rig->cameras[c];
+    const std::string where = absl::StrCat("extrinsics: camera '", cam.id, "' (", images[c], ")");
+    auto image = scene::ReadImage(images[c]);
+    if (!image.ok()) {
+      if (absl::IsNotFound(image.status())) return absl::NotFoundError(absl::StrCat(where, ": cannot read the image"));
+      return absl::InvalidArgumentError(absl::StrCat(where, ": not a readable image"));
+    }
+    if (image->cols != cam.model.width() || image->rows != cam.model.height()) {
+      return absl::InvalidArgumentError(absl::StrCat(where, ": the image is ", image->cols, "x", image->rows,
+                                                     ", its calibration ", cam.model.width(), "x", cam.model.height()));
+    }
+    pictures.push_back(*std::move(image));
+  }
+  std::vector<calib::MarkerPoseResult> results;
+  std::vector<calib::CameraOnGround> on_ground;
+  for (size_t c = 0; c < rig->cameras.size(); ++c) {
+    const scene::RigCamera& cam = rig->cameras[c];
+    const std::string where = absl::StrCat("extrinsics: camera '", cam.id, "' (", images[c], ")");
+    const cv::Mat* image = &pictures[c];
+    auto detected = calib::DetectArucoMarkers(*image, layout->dictionary);
+    if (!detected.ok()) return absl::InvalidArgumentError(absl::StrCat(where, ": ", detected.status().message()));
+    auto pose = calib::SolveMarkerPose(cam.model, *detected, *layout, *min_corners);
+    if (!pose.ok()) return absl::Status(pose.status().code(), absl::StrCat(where, ": ", pose.status().message()));
+    std::fprintf(stderr, "excaview-calib extrinsics: %s: %zu markers, %d corners, rms %.3f px, max %.3f px%s\n",
+                 cam.id.c_str(), pose->markers_used.size(), pose->corners, pose->pose.rms_px, pose->pose.max_px,
+                 pose->markers_dropped.empty() ? ""
+                                               : absl::StrCat(" (dropped as outliers: ",
+                                                              absl::StrJoin(pose->markers_dropped, ", "), ")").c_str());
+    std::vector<calib::DetectedMarker> used;
+    for (const calib::DetectedMarker& m : *detected) {
+      if (std::find(pose->markers_used.begin(), pose->markers_used.end(), m.id) != pose->markers_used.end()) used.push_back(m);
+    }
+    on_ground.push_back({&cam.model, pose->pose.world_from_cam, std::move(used)});
+    results.push_back(*std::move(pose));
+  }
+
+  scene::Rig out = *rig;
+  std::string json = "{\"cameras\": [";
+  for (size_t c = 0; c < out.cameras.size(); ++c) {
+    out.cameras[c].upper_from_cam = upper_from_base * results[c].pose.world_from_cam;
+    const calib::MarkerPoseResult& r = results[c];
+    absl::StrAppend(&json, c ? ", " : "", "{\"id\": \"", out.cameras[c].id, "\", \"upper_from_cam\": ",
+                    PoseJson(out.cameras[c].upper_from_cam),
+                    absl::StrFormat(", \"rms_px\": %.6g, \"max_px\": %.6g", r.pose.rms_px, r.pose.max_px),
+                    ", \"markers\": ", IdsJson(r.markers_used), ", \"corners\": ", r.corners,
+                    ", \"dropped\": ", IdsJson(r.markers_dropped), ", \"not_in_layout\": ", IdsJson(r.ids_not_in_layout),
+                    "}");
+  }
+  json += "], \"seams\": [";
+  const std::vector<calib::SeamError> seams = calib::SeamErrors(on_ground);
+  for (size_t i = 0; i < seams.size(); ++i) {
+    const calib::SeamError& s = seams[i];
+    absl::StrAppend(&json, i ? ", " : "", "{\"cameras\": [\"", out.cameras[s.camera_a].id, "\", \"",
+                    out.cameras[s.camera_b].id, "\"], \"corners\": ", s.corners,
+                    absl::StrFormat(", \"mean_m\": %.6g, \"max_m\": %.6g}", s.mean_m, s.max_m));
+    std::fprintf(stderr, "excaview-calib extrinsics: seam %s-%s: %d corners, mean %.2f cm, max %.2f cm\n",
+                 out.cameras[s.camera_a].id.c_str(), out.cameras[s.camera_b].id.c_str(), s.corners, 100 * s.mean_m,
+                 100 * s.max_m);
+  }
+  json += "]}\n";
+  if (auto s = scene::WriteRig(out, output); !s.ok()) return s;
+  std::cout << json;
+  return absl::OkStatus();
+}
+
 absl::Status Run(int argc, char** argv) {
   if (argc < 2) return absl::InvalidArgumentError("missing subcommand (see --help)");
   const std::string command = argv[1];
@@ -213,10 +367,11 @@ absl::Status Run(int argc, char** argv) {
   // The subcommand's own parser sees it as argv[0], the program name.
   if (command == "dlt") return RunDlt(argc - 1, argv + 1);
   if (command == "ground-pose") return RunGroundPose(argc - 1, argv + 1);
+  if (command == "extrinsics") return RunExtrinsics(argc - 1, argv + 1);
   for (const char* planned : kPlanned) {
     if (command == planned) {
       return absl::InvalidArgumentError(absl::StrCat(
-          "subcommand '", command, "' is not available yet; only 'dlt' and 'ground-pose' are (see --help)"));
+          "subcommand '", command, "' is not available yet; only 'dlt', 'ground-pose' and 'extrinsics' are (see --help)"));
     }
   }
   return absl::InvalidArgumentError(

@@ -43,6 +43,7 @@ if ! "$calib" --help | grep -q "^  dlt "; then
 fi
 expect_error "missing subcommand"
 expect_error "'hand-eye' is not available yet" hand-eye
+expect_error "'intrinsics' is not available yet" intrinsics
 expect_error "unknown subcommand 'dtl'" dtl --pairs "$good"
 expect_error "--pairs FILE.csv is required" dlt
 expect_error "unknown option '--pair'" dlt --pair "$good"
@@ -108,5 +109,42 @@ expect_error "$tmp/line.csv: degenerate configuration: the 7 world points lie on
 { head -n 3 "$ground"; echo "0.1,0.2,0,2000,10"; tail -n 5 "$ground"; } > "$tmp/off.csv"
 expect_error "$tmp/off.csv:4: pair 3: pixel (2000, 10) is outside the 960x640 image" \
   ground-pose --pairs "$tmp/off.csv" --camera "$yaml"
+
+# extrinsics: the simulated 512 px rig and a marker layout; bad input is an error naming the
+# camera, file or line (the ground-truth run is tests/sim/marker_extrinsics_test.cc).
+rig="$(dirname "${BASH_SOURCE[0]}")/../../assets/sim_rig/rig_512.yaml"
+if ! "$calib" --help | grep -q "^  extrinsics "; then
+  echo "FAIL: --help does not list extrinsics"; failures=$((failures + 1))
+fi
+cat > "$tmp/layout.yaml" <<'EOF3'
+dictionary: DICT_4X4_50
+size_m: 1.0
+markers:
+  - {id: 0, center: [4.0, 1.9], yaw_deg: 0}
+  - {id: 1, center: [4.0, -2.0], yaw_deg: 15}
+EOF3
+# A blank grey 512 x 512 image (binary PPM).
+{ printf 'P6\n512 512\n255\n'; head -c $((512 * 512 * 3)) /dev/zero | tr '\0' '\200'; } > "$tmp/blank.ppm"
+blank4="$tmp/blank.ppm,$tmp/blank.ppm,$tmp/blank.ppm,$tmp/blank.ppm"
+expect_error "extrinsics: --rig RIG.yaml is required" extrinsics --layout "$tmp/layout.yaml" --images "$blank4" -o "$tmp/o.yaml"
+expect_error "extrinsics: --layout LAYOUT.yaml is required" extrinsics --rig "$rig" --images "$blank4" -o "$tmp/o.yaml"
+expect_error "extrinsics: -o OUT.yaml is required" extrinsics --rig "$rig" --layout "$tmp/layout.yaml" --images "$blank4"
+expect_error "cannot open '$tmp/nolayout.yaml'" \
+  extrinsics --rig "$rig" --layout "$tmp/nolayout.yaml" --images "$blank4" -o "$tmp/o.yaml"
+sed 's/id: 1,/id: 77,/' "$tmp/layout.yaml" > "$tmp/bad_id.yaml"
+expect_error "$tmp/bad_id.yaml:5: marker id 77 is not in DICT_4X4_50 (ids 0 to 49)" \
+  extrinsics --rig "$rig" --layout "$tmp/bad_id.yaml" --images "$blank4" -o "$tmp/o.yaml"
+expect_error "extrinsics: --images names 2 images, the rig has 4 cameras (front, rear, left, right)" \
+  extrinsics --rig "$rig" --layout "$tmp/layout.yaml" --images "$tmp/blank.ppm,$tmp/blank.ppm" -o "$tmp/o.yaml"
+expect_error "extrinsics: camera 'front' ($tmp/none.jpg): cannot read the image" \
+  extrinsics --rig "$rig" --layout "$tmp/layout.yaml" --images "$tmp/none.jpg,$tmp/blank.ppm,$tmp/blank.ppm,$tmp/blank.ppm" -o "$tmp/o.yaml"
+echo "not an image" > "$tmp/text.png"
+expect_error "extrinsics: camera 'rear' ($tmp/text.png): not a readable image" \
+  extrinsics --rig "$rig" --layout "$tmp/layout.yaml" --images "$tmp/blank.ppm,$tmp/text.png,$tmp/blank.ppm,$tmp/blank.ppm" -o "$tmp/o.yaml"
+expect_error "extrinsics: camera 'front' ($tmp/blank.ppm): no DICT_4X4_50 marker found in the image" \
+  extrinsics --rig "$rig" --layout "$tmp/layout.yaml" --images "$blank4" -o "$tmp/o.yaml"
+expect_error "extrinsics: --min-corners must be at least 4" \
+  extrinsics --rig "$rig" --layout "$tmp/layout.yaml" --images "$blank4" -o "$tmp/o.yaml" --min-corners 3
+if [ -e "$tmp/o.yaml" ]; then echo "FAIL: a failed extrinsics run wrote its output"; failures=$((failures + 1)); fi
 
 if [ "$failures" -eq 0 ]; then echo "calib CLI: all checks passed"; else exit 1; fi

@@ -1,0 +1,36 @@
+// Calibration scenes for the simulator: ArUco markers lying on the ground around the machine,
+// seen by the rig's fisheyes with known true poses (excaview-calib extrinsics), and printed
+// patterns as textures for the other calibration procedures.
+//
+// What this module promises:
+//  - MarkerDecal draws a layout marker with OpenCV's bit pattern, one texel per bit, inside a
+//    white margin one bit wide, at the layout's place, size and yaw (calib/ground_markers.h):
+//    the simulated cameras see what the layout describes. The site's ground filters it by each
+//    pixel's footprint (sim/planar_texture.h), so its edges are anti-aliased.
+//  - SimMarkerLayout is a layout around the simulated machine on flat ground, clear of the pit,
+//    the cloth and the obstacles, that every simulated camera sees several markers of, and
+//    neighbouring cameras share markers of; SimCalibrationPose is a joint pose with the arm
+//    raised so that it hides none of them.
+#pragma once
+
+#include <vector>
+
+#include "calib/ground_markers.h"
+#include "scene/machine_model.h"
+#include "sim/planar_texture.h"
+#include "sim/site.h"
+
+namespace excaview::sim {
+
+// Albedo of the printed black and white.
+constexpr float kPrintBlack = 0.05f;
+constexpr float kPrintWhite = 0.90f;
+
+GroundDecal MarkerDecal(const calib::ArucoDictionary& dictionary, const calib::GroundMarker& marker);
+// One decal per layout marker; appended to SiteSpec::decals.
+std::vector<GroundDecal> LayoutDecals(const calib::MarkerLayout& layout);
+
+calib::MarkerLayout SimMarkerLayout();
+scene::JointAngles SimCalibrationPose();
+
+}  // namespace excaview::sim
