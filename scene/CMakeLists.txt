@@ -16,6 +16,8 @@ add_library(excaview_scene
   rgbd_sensor.cc
   depth_mesh.cc
   rgbd_updater.cc
+  depth_layers.cc
+  mesh_export.cc
 )
 target_include_directories(excaview_scene PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(excaview_scene

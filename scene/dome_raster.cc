@@ -154,6 +154,11 @@ void DomeRaster::ScanBand(int band) {
 }
 
 void DomeRaster::Draw(const DomeMesh& dome, const VirtualCamera& view, const Eigen::Isometry3f& view_from_upper) {
+  Draw(dome.positions, dome.indices, view, view_from_upper);
+}
+
+void DomeRaster::Draw(const std::vector<Eigen::Vector3f>& positions, const std::vector<std::uint32_t>& indices,
+                      const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh) {
   width_ = view.width;
   height_ = view.height;
   pinhole_ = view.projection == Projection::kPinhole;
@@ -165,13 +170,13 @@ void DomeRaster::Draw(const DomeMesh& dome, const VirtualCamera& view, const Eig
   triangle_.assign(pixels, kNoTriangle);
   nearness_.assign(pixels, -std::numeric_limits<float>::infinity());
 
-  view_positions_.resize(dome.num_vertices());
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, dome.num_vertices(), 16384), [&](const tbb::blocked_range<size_t>& r) {
-    for (size_t i = r.begin(); i != r.end(); ++i) view_positions_[i] = view_from_upper * dome.positions[i];
+  view_positions_.resize(positions.size());
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, positions.size(), 16384), [&](const tbb::blocked_range<size_t>& r) {
+    for (size_t i = r.begin(); i != r.end(); ++i) view_positions_[i] = view_from_mesh * positions[i];
   });
 
   // Set up every triangle (in parallel, per chunk), then sort them into bands of rows.
-  const size_t num_triangles = dome.num_triangles();
+  const size_t num_triangles = indices.size() / 3;
   const size_t chunks = (num_triangles + kChunkTriangles - 1) / kChunkTriangles;
   chunk_setups_.resize(chunks);
   const float g = kGuardBandPx;
@@ -181,8 +186,8 @@ void DomeRaster::Draw(const DomeMesh& dome, const VirtualCamera& view, const Eig
     out.clear();
     const size_t t_end = std::min(num_triangles, (chunk + 1) * kChunkTriangles);
     for (size_t t = chunk * kChunkTriangles; t < t_end; ++t) {
-      const Eigen::Vector3f p[3] = {view_positions_[dome.indices[3 * t]], view_positions_[dome.indices[3 * t + 1]],
-                                    view_positions_[dome.indices[3 * t + 2]]};
+      const Eigen::Vector3f p[3] = {view_positions_[indices[3 * t]], view_positions_[indices[3 * t + 1]],
+                                    view_positions_[indices[3 * t + 2]]};
       const float near = pinhole_ ? kNearM : 0.0f;
       const int behind = (p[0].z() < near) + (p[1].z() < near) + (p[2].z() < near);
       if (behind == 3) continue;

@@ -6,7 +6,8 @@
 // orthographic camera. The result is exactly what a ray per pixel centre would hit (same
 // triangle wherever one triangle is nearest; on a shared edge one of the two, decided by the
 // top-left rule so that no pixel falls between two triangles), and the renderer recovers the
-// hit's distance and barycentric coordinates from the triangle and the pixel's ray.
+// hit's distance and barycentric coordinates from the triangle and the pixel's ray. Any other
+// triangle mesh drawn into a view (the RGB-D depth mesh) uses the same code.
 #pragma once
 
 #include <cstdint>
@@ -26,6 +27,10 @@ class DomeRaster {
   // Draws `dome` (upper frame) as seen by `view`, placed by `view_from_upper`. Both faces of
   // every triangle count, as for a ray. Reuses its buffers: no allocation once sized.
   void Draw(const DomeMesh& dome, const VirtualCamera& view, const Eigen::Isometry3f& view_from_upper);
+  // The same for any mesh: `indices` holds 3 vertex indices per triangle, and the triangle a
+  // pixel reports is its place there (index / 3).
+  void Draw(const std::vector<Eigen::Vector3f>& positions, const std::vector<std::uint32_t>& indices,
+            const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh);
 
   int width() const { return width_; }
   int height() const { return height_; }

@@ -197,31 +197,6 @@ bool HitTriangle(const DomeMesh& dome, std::uint32_t tri, const Eigen::Vector3f&
 
 }  // namespace
 
-// Rays through pixel centres, in the upper frame and in floats: every path builds its rays
-// here, so that they all see the same ones.
-struct Renderer::PixelRays {
-  PixelRays(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view)
-      : width(view.width), height(view.height), pinhole(view.projection == Projection::kPinhole),
-        focal(pinhole ? static_cast<float>(view.FocalPx()) : 0.0f), mpp(static_cast<float>(view.metres_per_pixel)),
-        cx(0.5f * view.width), cy(0.5f * view.height), rot(upper_from_view.linear().cast<float>()),
-        trans(upper_from_view.translation().cast<float>()) {}
-  void Ray(int x, int y, Eigen::Vector3f* origin, Eigen::Vector3f* dir) const {
-    const float u = static_cast<float>(x) + 0.5f - cx, v = static_cast<float>(y) + 0.5f - cy;
-    if (pinhole) {
-      *origin = trans;
-      *dir = (rot * Eigen::Vector3f(u, v, focal)).normalized();
-    } else {
-      *origin = rot * Eigen::Vector3f(u * mpp, v * mpp, 0.0f) + trans;
-      *dir = rot.col(2);
-    }
-  }
-  int width, height;
-  bool pinhole;
-  float focal, mpp, cx, cy;
-  Eigen::Matrix3f rot;
-  Eigen::Vector3f trans;
-};
-
 // A packet of the 16 rays of one tile, in the upper frame; rays outside the view are invalid.
 struct Renderer::TilePacket {
   RTCRayHit16 rh;
@@ -295,7 +270,8 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
 
 absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const JointAngles& angles,
                                                                          std::vector<cv::Mat> images,
-                                                                         CameraMask usable) const {
+                                                                         CameraMask usable,
+                                                                         std::shared_ptr<const DepthMeshFrame> depth) const {
   if (images.size() != rig_.cameras.size()) {
     return absl::InvalidArgumentError(absl::StrCat("expected ", rig_.cameras.size(), " camera images, got ", images.size()));
   }
@@ -356,6 +332,10 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const J
       cv::resize(finer, frame->mips[c][l], cv::Size((finer.cols + 1) / 2, (finer.rows + 1) / 2), 0, 0, cv::INTER_AREA);
     }
   });
+  if (depth && depth->geometry) {
+    frame->upper_from_depth_mesh = depth->mesh.UpperNowFromMesh(frame->swing_rad).cast<float>();
+    frame->depth = std::move(depth);
+  }
   if (auto s = device_->TakeError(); !s.ok()) return s;
   return std::shared_ptr<const FrameState>(std::move(frame));
 }
@@ -366,8 +346,24 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
   const Eigen::Isometry3d upper_from_view =
       view.frame == ViewFrame::kUpper ? view.parent_from_view
                                       : MachineModel::BaseFromUpper(frame.swing_rad).inverse() * view.parent_from_view;
+  // The depth mesh changes with every RGB-D frame, so it is drawn into every view afresh, before
+  // the dome: where it covers a pixel it is that pixel's background.
+  const DepthLayerImage* depth = nullptr;
+  DepthLayerImage offline_depth;
+  if (frame.depth && options.depth.layers != 0) {
+    DepthLayerImage* target = cache ? &cache->depth_layer : &offline_depth;
+    target->Draw(*frame.depth, frame.upper_from_depth_mesh, view, upper_from_view, options.depth,
+                 cache ? DepthLayerImage::Method::kRaster : DepthLayerImage::Method::kTrace);
+    if (target->drawn()) depth = target;
+  }
+  auto finish = [&] {
+    if (depth && options.depth_legend && (options.depth.layers & kDepthWireframe)) {
+      DrawHeightLegend(options.depth.height_range_m, rgb);
+    }
+  };
   if (cache == nullptr) {
-    RenderDirect(frame, upper_from_view, view, options, rgb);
+    RenderDirect(frame, upper_from_view, view, options, depth, rgb);
+    finish();
     return;
   }
   if (!cache->Matches(view, upper_from_view)) {
@@ -383,13 +379,15 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     cache->last_upper_from_view = upper_from_view.matrix();
     if (!held) {
       cache->raster.Draw(dome_, view, upper_from_view.inverse().cast<float>());
-      RenderDirect(frame, upper_from_view, view, options, rgb, &cache->raster);
+      RenderDirect(frame, upper_from_view, view, options, depth, rgb, &cache->raster);
+      finish();
       return;
     }
     // Held: the previous frame was this view, drawn from the raster, which is still current.
     BuildViewCache(view, upper_from_view, cache);
   }
-  RenderCached(frame, options, cache, rgb);
+  RenderCached(frame, options, depth, cache, rgb);
+  finish();
 }
 
 Eigen::Vector3f Renderer::ShadeMachine(int link, const Eigen::Isometry3d& upper_from_link, unsigned prim, float u,
@@ -511,8 +509,8 @@ void Renderer::RasterDomeTile(const DomeRaster& raster, const PixelRays& rays, i
 }
 
 void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view,
-                            const VirtualCamera& view, const RenderOptions& options, cv::Mat* rgb,
-                            const DomeRaster* raster) const {
+                            const VirtualCamera& view, const RenderOptions& options, const DepthLayerImage* depth,
+                            cv::Mat* rgb, const DomeRaster* raster) const {
   const PixelRays rays(view, upper_from_view);
   const CameraMask* tri_mask = AllowedCameras(frame, options.mode);
   const bool draw_machine = options.arm != ArmStyle::kHidden;
@@ -587,20 +585,44 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
           }
           BlendPicks(frame.mips, frame.base_level, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
         };
+        // The depth mesh where it is drawn, over the dome where it does not cover the pixel.
+        auto shade_background = [&](int i, std::uint8_t* out) {
+          if (depth == nullptr) {
+            shade_dome(i, out);
+            return;
+          }
+          const std::uint32_t over = depth->rgba(static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile);
+          if ((over >> 24) == 0xFF) {
+            out[0] = over & 0xFF; out[1] = (over >> 8) & 0xFF; out[2] = (over >> 16) & 0xFF;
+            return;
+          }
+          shade_dome(i, out);
+          CompositeDepthLayer(over, out);
+        };
 
         const bool machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
         if (machine_tile) {
-          // Only machine hits in front of the dome count.
-          packet.Fill(rays, x0, y0, dome.t);
+          // Only machine hits in front of the dome and the depth mesh count.
+          float tfar[16];
+          for (int i = 0; i < 16; ++i) {
+            tfar[i] = dome.t[i];
+            const int x = x0 + i % kTile, y = y0 + i / kTile;
+            if (depth && x < view.width && y < view.height) {
+              tfar[i] = std::min(tfar[i], depth->distance(static_cast<size_t>(y) * view.width + x));
+            }
+          }
+          packet.Fill(rays, x0, y0, tfar);
           rtcInitIntersectContext(&context);
           rtcIntersect16(packet.valid, frame.machine_scene.get(), &context, &packet.rh);
         }
         const RTCHit16& hit = packet.rh.hit;
         for (int i = 0; i < 16; ++i) {
-          if (!packet.valid[i]) continue;
+          // The view's edge, not packet.valid: a rasterised tile without the machine fills no
+          // packet.
+          if (x0 + i % kTile >= view.width || y0 + i / kTile >= view.height) continue;
           std::uint8_t* out = rgb->ptr<std::uint8_t>(y0 + i / kTile) + 3 * (x0 + i % kTile);
           if (!machine_tile || hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) {
-            shade_dome(i, out);
+            shade_background(i, out);
             continue;
           }
           const int link = frame.machine_instance_link[hit.instID[0][i]];
@@ -609,7 +631,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
           StoreRgb(machine, out);
           if (options.arm == ArmStyle::kGhost) {
             std::uint8_t behind[3];
-            shade_dome(i, behind);
+            shade_background(i, behind);
             for (int ch = 0; ch < 3; ++ch) out[ch] = Mix8(out[ch], behind[ch], ghost);
           }
         }
@@ -618,8 +640,8 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
   });
 }
 
-void Renderer::RenderCached(const FrameState& frame, const RenderOptions& options, ViewCache* cache,
-                            cv::Mat* rgb) const {
+void Renderer::RenderCached(const FrameState& frame, const RenderOptions& options, const DepthLayerImage* depth,
+                            ViewCache* cache, cv::Mat* rgb) const {
   const VirtualCamera& view = cache->view;
   const Eigen::Isometry3d upper_from_view(cache->upper_from_view);
   const PixelRays rays(view, upper_from_view);
@@ -655,18 +677,39 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
     }
     BlendPicks(frame.mips, frame.base_level, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
   };
-  // What is there without the moving links: the fixed body (already shaded) or the dome.
+  // The depth mesh where it is drawn, over the dome where it does not cover the pixel.
+  auto shade_background = [&](size_t pixel, std::uint8_t* out) {
+    if (depth == nullptr) {
+      shade_dome(pixel, out);
+      return;
+    }
+    const std::uint32_t over = depth->rgba(pixel);
+    if ((over >> 24) == 0xFF) {
+      out[0] = over & 0xFF; out[1] = (over >> 8) & 0xFF; out[2] = (over >> 16) & 0xFF;
+      return;
+    }
+    shade_dome(pixel, out);
+    CompositeDepthLayer(over, out);
+  };
+  // Distance to the nearest of the fixed body, the depth mesh and the dome along the pixel's
+  // ray: moving links count only in front of it.
+  auto static_depth = [&](size_t pixel) {
+    const float body = cache->body_depth[pixel];
+    return depth ? std::min(body, depth->distance(pixel)) : body;
+  };
+  // What is there without the moving links: the fixed body (already shaded), the depth mesh or
+  // the dome.
   auto shade_static = [&](size_t pixel, std::uint8_t* out) {
     const std::uint32_t body = cache->body_rgb[pixel];
-    if (!draw_machine || (body >> 24) == 0) {
-      shade_dome(pixel, out);
+    if (!draw_machine || (body >> 24) == 0 || (depth && depth->distance(pixel) < cache->body_depth[pixel])) {
+      shade_background(pixel, out);
       return;
     }
     if (options.arm == ArmStyle::kSolid) {
       out[0] = body & 0xFF; out[1] = (body >> 8) & 0xFF; out[2] = (body >> 16) & 0xFF;
       return;
     }
-    shade_dome(pixel, out);
+    shade_background(pixel, out);
     for (int ch = 0; ch < 3; ++ch) out[ch] = Mix8((body >> (8 * ch)) & 0xFF, out[ch], ghost);
   };
 
@@ -688,7 +731,7 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
         float tfar[16];
         for (int i = 0; i < 16; ++i) {
           const int x = std::min(x0 + i % kTile, view.width - 1), y = std::min(y0 + i / kTile, view.height - 1);
-          tfar[i] = cache->body_depth[static_cast<size_t>(y) * view.width + x];
+          tfar[i] = static_depth(static_cast<size_t>(y) * view.width + x);
         }
         packet.Fill(rays, x0, y0, tfar);
         rtcInitIntersectContext(&context);
@@ -710,7 +753,7 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
             // Behind a ghosted arm is the dome, never the body: the arm hides the body only
             // where it is in front of it, and ghosting shows the restored background there.
             std::uint8_t behind[3], arm[3];
-            shade_dome(pixel, behind);
+            shade_background(pixel, behind);
             StoreRgb(machine, arm);
             for (int ch = 0; ch < 3; ++ch) out[ch] = Mix8(arm[ch], behind[ch], ghost);
           } else {

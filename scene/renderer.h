@@ -21,12 +21,14 @@
 #include "absl/status/statusor.h"
 #include "scene/dome.h"
 #include "scene/dome_camera_map.h"
+#include "scene/depth_layers.h"
 #include "scene/dome_raster.h"
 #include "scene/embree_device.h"
 #include "scene/image_io.h"
 #include "scene/machine_model.h"
 #include "scene/machine_scene.h"
 #include "scene/occlusion_pass.h"
+#include "scene/pixel_rays.h"
 #include "scene/rig.h"
 #include "scene/virtual_camera.h"
 
@@ -42,6 +44,11 @@ struct RenderOptions {
   RenderMode mode = RenderMode::kProposed;
   ArmStyle arm = ArmStyle::kSolid;
   float ghost_opacity = 0.35f;
+  // How the frame's RGB-D depth mesh is drawn, if it has one (scene/depth_layers.h); layers 0
+  // leaves the dome's flat ground as the only ground.
+  DepthLayerStyle depth;
+  // Draw the height colour map's legend into the frame when the wireframe is on and drawn.
+  bool depth_legend = false;
 };
 
 // What does not change while a viewer holds still in the upper frame: per pixel, the dome
@@ -73,6 +80,7 @@ struct ViewCache {
   std::vector<float> body_depth;  // ray distance to that hit, +inf elsewhere
   std::vector<std::uint8_t> tile_moving;  // per frame scratch: tiles the moving links can cover
   DomeRaster raster;                      // scratch: the dome drawn into the newest view
+  DepthLayerImage depth_layer;            // scratch: the depth mesh drawn into the newest view
   // The view of the newest frame, to tell a viewer that holds still from one that moves.
   VirtualCamera last_view;
   Eigen::Vector2i last_view_size = Eigen::Vector2i::Zero();
@@ -108,6 +116,10 @@ struct FrameState {
   // Finer levels are empty and views sample this one there.
   std::vector<int> base_level;
   OcclusionStats occlusion;
+  // The RGB-D depth mesh to draw with this frame (null: none), and where it lies in the upper
+  // frame at this frame's swing (a mesh kept from an earlier frame has turned with the swing).
+  std::shared_ptr<const DepthMeshFrame> depth;
+  Eigen::Isometry3f upper_from_depth_mesh = Eigen::Isometry3f::Identity();
 };
 
 class Renderer {
@@ -120,15 +132,18 @@ class Renderer {
   // `images[c]` belongs to rig camera c, RGB8, at the camera model's resolution or at one of
   // its halvings (1/2, 1/4; rounded up, as a JPEG decoder scales). Cameras whose bit is not in
   // `usable` (one that fell silent, one that never sent) take part in no blend, in either
-  // mode: the dome shows what the others see there, or black.
+  // mode: the dome shows what the others see there, or black. `depth` (optional) is the RGB-D
+  // depth mesh current at this frame; it is drawn in front of the dome's ground.
   absl::StatusOr<std::shared_ptr<const FrameState>> PrepareFrame(const JointAngles& angles,
                                                                  std::vector<cv::Mat> images,
-                                                                 CameraMask usable = 0xFF) const;
+                                                                 CameraMask usable = 0xFF,
+                                                                 std::shared_ptr<const DepthMeshFrame> depth = nullptr) const;
 
   // Renders into `rgb` (resized to the view, RGB8). The view must be valid.
   // With `cache` (one per viewer), dome hits and camera projections are reused across frames
   // while the view stays where it was in the upper frame. A view that changes every frame is
   // drawn without it (the dome rasterised, not traced); one held for a second frame gets it.
+  // The depth mesh is rasterised with a cache and traced (its Embree scene) without one.
   void Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
               cv::Mat* rgb, ViewCache* cache = nullptr) const;
 
@@ -142,14 +157,16 @@ class Renderer {
  private:
   Renderer() = default;
   // One ray per pixel; with `raster` the dome comes from it instead of being traced.
+  // `depth` (may be null) is the depth mesh drawn into this view.
   void RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view, const VirtualCamera& view,
-                    const RenderOptions& options, cv::Mat* rgb, const DomeRaster* raster = nullptr) const;
-  void RenderCached(const FrameState& frame, const RenderOptions& options, ViewCache* cache, cv::Mat* rgb) const;
+                    const RenderOptions& options, const DepthLayerImage* depth, cv::Mat* rgb,
+                    const DomeRaster* raster = nullptr) const;
+  void RenderCached(const FrameState& frame, const RenderOptions& options, const DepthLayerImage* depth,
+                    ViewCache* cache, cv::Mat* rgb) const;
   // Reads cache->raster, which must hold this view's dome: a view gets its cache on its second
   // frame, and its first drew the raster.
   void BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const;
   struct TileProjections;
-  struct PixelRays;
   struct TilePacket;
   struct DomeTile;
   // Traces one tile's 16 rays against the dome (`packet` keeps them) and projects the hits.

@@ -3,7 +3,10 @@
 #include <cmath>
 #include <limits>
 
+#include <opencv2/imgcodecs.hpp>
+
 #include "absl/strings/str_cat.h"
+#include "scene/image_io.h"
 
 namespace excaview::scene {
 
@@ -72,6 +75,35 @@ absl::StatusOr<Eigen::Isometry3d> UpperFromSensor(const MachineModel& machine, c
   }
   // Forward kinematics of every link is a handful of 4x4 products; not worth a chain-only path.
   return machine.UpperFromLinks(angles)[link] * sensor.link_from_sensor;
+}
+
+absl::StatusOr<RgbdFrame> ReadRgbdFiles(const RgbdSensor& sensor, const std::filesystem::path& depth_path,
+                                        const std::filesystem::path& colour_path) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(depth_path, ec)) {
+    return absl::NotFoundError(absl::StrCat(depth_path.string(), ": no such depth image"));
+  }
+  RgbdFrame frame;
+  frame.depth_mm = cv::imread(depth_path.string(), cv::IMREAD_ANYDEPTH | cv::IMREAD_GRAYSCALE);
+  if (frame.depth_mm.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat(depth_path.string(), ": not an image OpenCV can read"));
+  }
+  if (frame.depth_mm.type() != CV_16UC1) {
+    return absl::InvalidArgumentError(absl::StrCat(depth_path.string(),
+                                                   ": a depth image must be single-channel 16-bit (millimetres); "
+                                                   "this one has ", frame.depth_mm.elemSize1() * 8, "-bit samples"));
+  }
+  if (colour_path.empty()) {
+    frame.rgb = cv::Mat(frame.depth_mm.rows, frame.depth_mm.cols, CV_8UC3, cv::Scalar(128, 128, 128));
+  } else {
+    auto rgb = ReadImage(colour_path);
+    if (!rgb.ok()) return rgb.status();
+    frame.rgb = *std::move(rgb);
+  }
+  if (auto s = ValidateRgbdFrame(sensor, frame); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat(depth_path.string(), ": ", s.message()));
+  }
+  return frame;
 }
 
 }  // namespace excaview::scene

@@ -14,6 +14,8 @@
 // is not aligned must be registered before its frames reach this module.
 #pragma once
 
+#include <filesystem>
+
 #include <cstdint>
 #include <string>
 
@@ -97,6 +99,13 @@ absl::Status ValidateRgbdSensor(const RgbdSensor& sensor);
 
 // Checks a frame against its sensor: types, sizes equal to the intrinsics' (messages give both).
 absl::Status ValidateRgbdFrame(const RgbdSensor& sensor, const RgbdFrame& frame);
+
+// Reads a frame from files: `depth_path` a single-channel 16-bit image (PNG, TIFF) in
+// millimetres, `colour_path` (empty: a uniform grey) any colour image. Errors name the file:
+// NotFound for a missing one, InvalidArgument for the wrong type or a size other than the
+// sensor's.
+absl::StatusOr<RgbdFrame> ReadRgbdFiles(const RgbdSensor& sensor, const std::filesystem::path& depth_path,
+                                        const std::filesystem::path& colour_path);
 
 // `upper_from_sensor` at `angles` (validated ones; see MachineModel::Validate): forward
 // kinematics to the sensor's link, then the mounting. NotFound if the machine has no such link.

@@ -129,13 +129,6 @@ void Pipeline::Run() {
                         snap->received_unix_us - snap->cameras[c].received_unix_us <= stale_us_;
       if (live) usable |= static_cast<scene::CameraMask>(1u << c);
     }
-    auto frame = renderer_.PrepareFrame(snap->joints, images_, usable);
-    if (!frame.ok()) {
-      Log(LogLevel::kError, "pipeline", {{"error", std::string(frame.status().message())}});
-      continue;
-    }
-    prepare_.Add(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count());
-
     std::shared_ptr<const scene::DepthMeshFrame> depth_mesh;
     if (depth_) {
       if (snap->rgbd.depth_mm && snap->rgbd.depth_mm != depth_from_) {
@@ -151,6 +144,15 @@ void Pipeline::Run() {
       // The machine's clock decides when the last good mesh is too old (the updater's rule).
       depth_mesh = depth_->Current(std::max(snap->joints_capture_unix_us, snap->rgbd.capture_unix_us));
     }
+
+    // The mesh goes into the frame: viewers draw it in front of the dome's ground.
+    const auto t2 = std::chrono::steady_clock::now();
+    auto frame = renderer_.PrepareFrame(snap->joints, images_, usable, depth_mesh);
+    if (!frame.ok()) {
+      Log(LogLevel::kError, "pipeline", {{"error", std::string(frame.status().message())}});
+      continue;
+    }
+    prepare_.Add(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t2).count());
 
     auto state = std::make_shared<PreparedState>();
     state->depth_mesh = std::move(depth_mesh);

@@ -112,6 +112,31 @@ absl::StatusOr<ResolvedView> ResolveViewRequest(const v1::ViewRequest& request, 
   }
   if (ghost > 0.0) out.options.ghost_opacity = static_cast<float>(ghost);
 
+  if (request.has_depth_layers()) {
+    const v1::DepthLayers& d = request.depth_layers();
+    struct Layer { const char* name; v1::Toggle toggle; unsigned bit; };
+    const Layer layers[] = {{"surface", d.surface(), scene::kDepthSurface},
+                            {"wireframe", d.wireframe(), scene::kDepthWireframe},
+                            {"points", d.points(), scene::kDepthPoints}};
+    for (const Layer& l : layers) {
+      if (!v1::Toggle_IsValid(l.toggle)) {
+        return absl::InvalidArgumentError(absl::StrCat("depth_layers.", l.name, ": unknown value ", l.toggle));
+      }
+      if (l.toggle == v1::TOGGLE_ON) out.options.depth.layers |= l.bit;
+      if (l.toggle == v1::TOGGLE_OFF) out.options.depth.layers &= ~l.bit;
+    }
+    if (!v1::Toggle_IsValid(d.legend())) {
+      return absl::InvalidArgumentError(absl::StrCat("depth_layers.legend: unknown value ", d.legend()));
+    }
+    out.options.depth_legend = d.legend() == v1::TOGGLE_ON;
+    const double range = d.height_range_m();
+    if (!std::isfinite(range) || range < 0.0 || range > 100.0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("depth_layers.height_range_m must be in (0, 100] or 0 for the default, got ", range));
+    }
+    if (range > 0.0) out.options.depth.height_range_m = static_cast<float>(range);
+  }
+
   const int quality = request.jpeg_quality();
   if (quality < 0 || quality > 100) return absl::InvalidArgumentError(absl::StrCat("jpeg_quality must be in 1..100, got ", quality));
   out.jpeg_quality = quality == 0 ? kDefaultJpegQuality : quality;

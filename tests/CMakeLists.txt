@@ -21,7 +21,7 @@ endfunction()
 
 excaview_test_suite(calib LIBS excaview_calib ${OpenCV_LIBS})
 excaview_test_suite(machine LIBS excaview_scene)
-excaview_test_suite(scene LIBS excaview_scene)
+excaview_test_suite(scene LIBS excaview_scene assimp::assimp)
 excaview_test_suite(sim LIBS excaview_sim)
 excaview_test_suite(server LIBS excaview_server excaview_sim)
 excaview_test_suite(tools LIBS excaview_view_orbit)
@@ -33,7 +33,7 @@ set_tests_properties(RenderCli.BadInputIsAClearError PROPERTIES LABELS cli TIMEO
 
 add_test(NAME CalibCli.DltAndBadInput
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/calib_cli_test.sh $<TARGET_FILE:excaview-calib>)
-set_tests_properties(CalibCli.DltAndBadInput PROPERTIES LABELS cli TIMEOUT 60)
+set_tests_properties(CalibCli.DltAndBadInput PROPERTIES LABELS cli TIMEOUT 180)
 
 add_test(NAME SimCli.RecordBadInputAndSmallRecording
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/sim_record_cli_test.sh

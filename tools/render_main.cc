@@ -9,7 +9,9 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "scene/image_io.h"
+#include "scene/mesh_export.h"
 #include "scene/renderer.h"
+#include "scene/rgbd_updater.h"
 #include "sim/sim_rig.h"
 #include "sim/simulator.h"
 #include "tools/cli_args.h"
@@ -33,6 +35,9 @@ Input (one of):
   --images A,B,...           one image per rig camera, in the rig's order (without --sim)
   --joints N=V,...           joint angles in radians, e.g. swing_joint=0,boom_joint=-0.5,...
                              (without --sim; joints not given take the middle of their range)
+  --depth FILE               the rig's RGB-D depth image: 16-bit PNG or TIFF, millimetres,
+                             0 = no return (without --sim; the rig needs an rgbd section)
+  --depth-colour FILE        its registered colour image (default: grey)
 
 View:
   --view PRESET              birdseye (default), rear, left, right, front-high, operator
@@ -45,6 +50,12 @@ View:
 Rendering:
   --mode proposed|conventional   arm removal on (default) or off
   --arm solid|ghost|hidden       how the machine model is drawn (default solid)
+  --depth-layers LIST        how the RGB-D depth mesh is drawn: any of surface, wireframe,
+                             points (comma-separated), or none (default surface,wireframe)
+  --legend                   draw the height colour map's scale with the wireframe
+  --height-range M           the colour map's ends, +-M metres (default 1)
+  --export-mesh FILE         also write the frame's depth mesh in the base frame: .ply, .glb,
+                             .gltf or .obj (opens in MeshLab, Blender)
   -o FILE                    output .png or .jpg (default excaview.png)
   --quality Q                JPEG quality (default 90)
 
@@ -97,8 +108,9 @@ double Ms(Clock::time_point a, Clock::time_point b) { return std::chrono::durati
 absl::Status Run(int argc, char** argv) {
   auto parsed = CliArgs::Parse(argc, argv,
                                {"time", "truth", "save-cameras", "rig", "images", "joints", "view", "pose", "fov",
-                                "scale", "size", "mode", "arm", "o", "quality"},
-                               {"sim", "sim-no-machine", "describe-site", "help", "h"});
+                                "scale", "size", "mode", "arm", "o", "quality", "depth", "depth-colour",
+                                "depth-layers", "height-range", "export-mesh"},
+                               {"sim", "sim-no-machine", "describe-site", "help", "h", "legend"});
   if (!parsed.ok()) return parsed.status();
   const CliArgs& args = *parsed;
   if (args.Has("help") || args.Has("h")) {
@@ -115,9 +127,10 @@ absl::Status Run(int argc, char** argv) {
   for (const char* sim_only : {"time", "sim-no-machine", "truth", "save-cameras"}) {
     if (!use_sim && args.Has(sim_only)) return absl::InvalidArgumentError(absl::StrCat("--", sim_only, " needs --sim"));
   }
-  if (use_sim && (args.Has("images") || args.Has("joints"))) {
-    return absl::InvalidArgumentError("--images and --joints are for real data; --sim makes its own");
+  if (use_sim && (args.Has("images") || args.Has("joints") || args.Has("depth") || args.Has("depth-colour"))) {
+    return absl::InvalidArgumentError("--images, --joints and --depth are for real data; --sim makes its own");
   }
+  if (args.Has("depth-colour") && !args.Has("depth")) return absl::InvalidArgumentError("--depth-colour needs --depth");
   scene::RenderOptions options;
   const std::string mode = args.Get("mode", "proposed");
   if (mode == "proposed") options.mode = scene::RenderMode::kProposed;
@@ -128,6 +141,26 @@ absl::Status Run(int argc, char** argv) {
   else if (arm == "ghost") options.arm = scene::ArmStyle::kGhost;
   else if (arm == "hidden") options.arm = scene::ArmStyle::kHidden;
   else return absl::InvalidArgumentError(absl::StrCat("--arm: solid, ghost or hidden, got '", arm, "'"));
+  options.depth.layers = 0;
+  for (const std::string& layer : std::vector<std::string>(absl::StrSplit(args.Get("depth-layers", "surface,wireframe"), ','))) {
+    if (layer == "surface") options.depth.layers |= scene::kDepthSurface;
+    else if (layer == "wireframe") options.depth.layers |= scene::kDepthWireframe;
+    else if (layer == "points") options.depth.layers |= scene::kDepthPoints;
+    else if (layer != "none") {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--depth-layers: any of surface, wireframe, points, or none; got '", layer, "'"));
+    }
+  }
+  options.depth_legend = args.Has("legend");
+  auto range = args.GetDouble("height-range", 1.0);
+  if (!range.ok()) return range.status();
+  if (!(*range > 0.0 && *range <= 100.0)) {
+    return absl::InvalidArgumentError(absl::StrCat("--height-range: metres in (0, 100], got ", *range));
+  }
+  options.depth.height_range_m = static_cast<float>(*range);
+  if (args.Has("export-mesh")) {
+    if (auto s = scene::CheckMeshExportPath(args.Get("export-mesh")); !s.ok()) return s;
+  }
   auto quality = args.GetDouble("quality", 90);
   if (!quality.ok()) return quality.status();
   const fs::path output = args.Get("o", "excaview.png");
@@ -202,8 +235,42 @@ absl::Status Run(int argc, char** argv) {
     if (!parsed_angles.ok()) return parsed_angles.status();
     angles = *parsed_angles;
   }
+  // The RGB-D frame: simulated, or read from files; then its mesh, posed like the cameras.
+  std::shared_ptr<const scene::DepthMeshFrame> depth_mesh;
+  const bool want_depth = args.Has("depth") || args.Has("export-mesh") || (use_sim && options.depth.layers != 0);
+  if (want_depth && rig->rgbd) {
+    scene::RgbdFrame rgbd;
+    if (use_sim) {
+      std::fprintf(stderr, "simulating RGB-D sensor '%s' ...\n", rig->rgbd->id.c_str());
+      auto f = simulator->RenderRgbd(*rig->rgbd, angles, sim::DepthNoiseModel{});
+      if (!f.ok()) return f.status();
+      rgbd = std::move(*f);
+    } else if (args.Has("depth")) {
+      auto f = scene::ReadRgbdFiles(*rig->rgbd, args.Get("depth"), args.Get("depth-colour"));
+      if (!f.ok()) return f.status();
+      rgbd = std::move(*f);
+    }
+    if (!rgbd.depth_mm.empty()) {
+      auto updater = scene::DepthMeshUpdater::Create(*device, (*renderer)->machine(), *rig->rgbd);
+      if (!updater.ok()) return updater.status();
+      if (auto s = (*updater)->Update(rgbd, angles, rgbd.capture_us); !s.ok()) {
+        return absl::InvalidArgumentError(absl::StrCat("RGB-D frame: ", s.message()));
+      }
+      depth_mesh = (*updater)->Current(rgbd.capture_us);
+    }
+  } else if (args.Has("depth") || args.Has("export-mesh")) {
+    return absl::InvalidArgumentError(absl::StrCat("--depth and --export-mesh need a rig with an rgbd section; ",
+                                                   rig_path, " has none"));
+  }
+  if (depth_mesh && args.Has("export-mesh")) {
+    const fs::path mesh_path = args.Get("export-mesh");
+    if (auto s = scene::ExportDepthMesh(depth_mesh->mesh, mesh_path); !s.ok()) return s;
+    std::fprintf(stderr, "depth mesh (%zu vertices with a return, %zu triangles, base frame) written to %s\n",
+                 depth_mesh->mesh.valid_vertex_count(), depth_mesh->mesh.triangle_count(), mesh_path.c_str());
+  }
+
   const Clock::time_point t2 = Clock::now();
-  auto frame = (*renderer)->PrepareFrame(angles, std::move(images));
+  auto frame = (*renderer)->PrepareFrame(angles, std::move(images), 0xFF, depth_mesh);
   if (!frame.ok()) return frame.status();
   const Clock::time_point t3 = Clock::now();
   cv::Mat out;

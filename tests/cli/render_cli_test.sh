@@ -21,6 +21,18 @@ expect_error "--mode: proposed or conventional" --sim --rig "$rig" --mode magic
 expect_error "--rig FILE is required" --view rear
 expect_error "the rig has 4 cameras" --rig "$rig" --images a.jpg,b.jpg
 expect_error "--view and --pose exclude each other" --sim --view rear --pose 0,0,5,0,0,0
+expect_error "--depth-layers: any of surface, wireframe, points, or none" --sim --rig "$rig" --depth-layers lines
+expect_error "--height-range: metres in (0, 100]" --sim --rig "$rig" --height-range 0
+expect_error "unknown mesh format '.stl'" --sim --rig "$rig" --export-mesh "$tmp/mesh.stl"
+expect_error "--depth are for real data" --sim --rig "$rig" --depth "$tmp/depth.png"
+expect_error "--depth-colour needs --depth" --rig "$rig" --depth-colour "$tmp/c.png"
+
+# The simulated arm sensor's mesh, exported and drawn with every layer and the legend.
+if ! "$render" --sim --rig "$rig" --view front-high --size 320x180 --depth-layers surface,wireframe,points --legend \
+     --export-mesh "$tmp/mesh.ply" -o "$tmp/layers.png" 2>/dev/null || [ ! -s "$tmp/layers.png" ] \
+   || [ "$(head -c 3 "$tmp/mesh.ply" 2>/dev/null)" != "ply" ] || ! grep -aq "element face" "$tmp/mesh.ply"; then
+  echo "FAIL: render with depth layers and --export-mesh"; failures=$((failures + 1))
+fi
 
 # Real images: simulate the 512 px rig once, render from the files, then break the input.
 "$sim" cameras --rig "$rig" --time 7.5 -o "$tmp/cams" >/dev/null 2>&1 || { echo "FAIL: excaview-sim cameras"; exit 1; }

@@ -310,6 +310,14 @@ TEST_F(DaemonTest, BadViewRequestsAreClearErrors) {
   };
   v1::ViewRequest big = Preset(v1::VIEW_PRESET_REAR, 4000, 3000);
   EXPECT_EQ(snapshot(big).error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  v1::ViewRequest range = Preset(v1::VIEW_PRESET_REAR);
+  range.mutable_depth_layers()->set_height_range_m(-1.0);
+  EXPECT_EQ(snapshot(range).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  v1::ViewRequest toggle = Preset(v1::VIEW_PRESET_REAR);
+  toggle.mutable_depth_layers()->set_wireframe(static_cast<v1::Toggle>(7));
+  const grpc::Status bad_toggle = snapshot(toggle);
+  EXPECT_EQ(bad_toggle.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(bad_toggle.error_message().find("depth_layers.wireframe"), std::string::npos) << bad_toggle.error_message();
   v1::ViewRequest fov = Preset(v1::VIEW_PRESET_REAR);
   fov.set_horizontal_fov_deg(200);
   const grpc::Status s = snapshot(fov);
@@ -675,6 +683,39 @@ TEST_F(DaemonTest, DepthFramesBecomeDepthMeshesOnTheirStream) {
                                                               mesh.positions(3 * i + 2))).norm());
   }
   EXPECT_LT(worst, 1e-4);
+
+  // Viewers see the mesh in their frames, each with its own layers: from above, the default
+  // layers (surface and wireframe) change a good part of the view against none, and the legend
+  // only the lower left corner.
+  auto snapshot = [&](const v1::DepthLayers* layers) {
+    v1::ViewRequest r;
+    r.set_width(640);
+    r.set_height(360);
+    if (layers) *r.mutable_depth_layers() = *layers;
+    grpc::ClientContext c;
+    c.set_deadline(std::chrono::system_clock::now() + 30s);
+    v1::Frame frame;
+    EXPECT_TRUE(ops->Snapshot(&c, r, &frame).ok());
+    return DecodeFrame(frame);
+  };
+  // Past the stale time first, so that all three carry the same STALE mark.
+  std::this_thread::sleep_for(400ms);
+  v1::DepthLayers off;
+  off.set_surface(v1::TOGGLE_OFF);
+  off.set_wireframe(v1::TOGGLE_OFF);
+  v1::DepthLayers legend;
+  legend.set_legend(v1::TOGGLE_ON);
+  const cv::Mat with_mesh = snapshot(nullptr), without = snapshot(&off), with_legend = snapshot(&legend);
+  ASSERT_FALSE(with_mesh.empty() || without.empty() || with_legend.empty());
+  auto changed = [](const cv::Mat& a, const cv::Mat& b, const cv::Rect& where) {
+    cv::Mat diff;
+    cv::absdiff(a(where), b(where), diff);
+    return cv::countNonZero(diff.reshape(1) > 40);
+  };
+  const cv::Rect all(0, 0, 640, 360), lower_left(0, 150, 160, 210);
+  EXPECT_GT(changed(with_mesh, without, all), 640 * 360 / 50);
+  EXPECT_GT(changed(with_legend, with_mesh, lower_left), 500);
+  EXPECT_LT(changed(with_legend, with_mesh, all), changed(with_legend, with_mesh, lower_left) + 200);
 
   // Bad RGB-D parts: wrong size, a sensor the rig does not have.
   v1::SensorFrame g = f;

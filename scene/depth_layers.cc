@@ -1,0 +1,239 @@
+#include "scene/depth_layers.h"
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+
+#include <opencv2/imgproc.hpp>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include "scene/pixel_rays.h"
+
+namespace excaview::scene {
+namespace {
+
+// The ray's crossing of the plane through p0, p1, p2: distance and Embree's barycentric
+// coordinates (point = (1 - b1 - b2) p0 + b1 p1 + b2 p2), not limited to the triangle, so a
+// neighbour pixel's ray gives the coordinates' rate of change across the screen. False when
+// the ray runs parallel to the plane.
+bool CrossPlane(const Eigen::Vector3f& p0, const Eigen::Vector3f& p1, const Eigen::Vector3f& p2,
+                const Eigen::Vector3f& o, const Eigen::Vector3f& d, float* t, float* b1, float* b2) {
+  const Eigen::Vector3f e1 = p1 - p0, e2 = p2 - p0;
+  const Eigen::Vector3f pvec = d.cross(e2);
+  const float det = e1.dot(pvec);
+  if (std::abs(det) < 1e-12f) return false;
+  const float inv = 1.0f / det;
+  const Eigen::Vector3f tvec = o - p0;
+  const Eigen::Vector3f qvec = tvec.cross(e1);
+  *b1 = tvec.dot(pvec) * inv;
+  *b2 = d.dot(qvec) * inv;
+  *t = e2.dot(qvec) * inv;
+  return true;
+}
+
+// Premultiplied "over": the source colour (0..255) at coverage `a` (0..1) over (c, alpha).
+inline void Over(const Eigen::Vector3f& colour, float a, Eigen::Vector3f* c, float* alpha) {
+  *c = colour * a + *c * (1.0f - a);
+  *alpha = a + *alpha * (1.0f - a);
+}
+
+// Coverage of a pixel `distance_px` from the centre line of a stroke `width_px` wide: a box
+// filter one pixel wide, so the stroke's edges are anti-aliased.
+inline float Coverage(float distance_px, float half_width_px) {
+  return std::clamp(half_width_px + 0.5f - distance_px, 0.0f, 1.0f);
+}
+
+}  // namespace
+
+std::array<std::uint8_t, 3> HeightColour(float height_m, float range_m) {
+  // Stops at s = -1, -0.5, 0, 0.5, 1 (see the header).
+  static constexpr float kStops[5][3] = {{0, 0, 255}, {0, 255, 255}, {0, 255, 0}, {255, 255, 0}, {255, 0, 0}};
+  float s = range_m > 0.0f ? height_m / range_m : 0.0f;
+  if (!(s == s)) s = 0.0f;  // NaN: the ground's colour
+  s = std::clamp(s, -1.0f, 1.0f);
+  const float x = (s + 1.0f) * 2.0f;  // 0..4
+  const int i = std::min(3, static_cast<int>(x));
+  const float f = x - static_cast<float>(i);
+  std::array<std::uint8_t, 3> rgb;
+  for (int ch = 0; ch < 3; ++ch) {
+    rgb[ch] = static_cast<std::uint8_t>(std::lround(kStops[i][ch] + f * (kStops[i + 1][ch] - kStops[i][ch])));
+  }
+  return rgb;
+}
+
+void DrawHeightLegend(float range_m, cv::Mat* rgb) {
+  if (rgb->empty() || rgb->rows < 60 || rgb->cols < 60) return;  // no room for a readable scale
+  const int bar_h = std::min(160, rgb->rows / 2);
+  const int bar_w = std::max(8, bar_h / 10);
+  const int margin = std::max(6, rgb->rows / 60);
+  const double font = 0.35 + 0.1 * bar_h / 160.0;
+  const int label_w = static_cast<int>(std::lround(60 * font / 0.45));
+  const int x0 = margin + 4, y1 = rgb->rows - margin - 4, y0 = y1 - bar_h;
+  // A dark box behind the scale keeps it readable over any image.
+  const cv::Rect box(margin, y0 - 18, bar_w + label_w + 12, bar_h + 26);
+  cv::Mat roi = (*rgb)(box & cv::Rect(0, 0, rgb->cols, rgb->rows));
+  roi *= 0.35;
+  for (int y = y0; y <= y1; ++y) {
+    const float s = 1.0f - 2.0f * static_cast<float>(y - y0) / static_cast<float>(bar_h);
+    const auto c = HeightColour(s * range_m, range_m);
+    cv::line(*rgb, {x0, y}, {x0 + bar_w - 1, y}, cv::Scalar(c[0], c[1], c[2]));
+  }
+  const cv::Scalar white(255, 255, 255);
+  char text[32];
+  const float values[3] = {range_m, 0.0f, -range_m};
+  for (int k = 0; k < 3; ++k) {
+    const int y = y0 + k * bar_h / 2;
+    std::snprintf(text, sizeof text, "%+.1f m", static_cast<double>(values[k]));
+    if (k == 1) std::snprintf(text, sizeof text, " 0 m");
+    cv::putText(*rgb, text, {x0 + bar_w + 6, y + 4}, cv::FONT_HERSHEY_SIMPLEX, font, white, 1, cv::LINE_AA);
+  }
+  cv::putText(*rgb, "height", {x0, y0 - 6}, cv::FONT_HERSHEY_SIMPLEX, font, white, 1, cv::LINE_AA);
+}
+
+void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f& upper_from_mesh,
+                           const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view,
+                           const DepthLayerStyle& style, Method method) {
+  width_ = view.width;
+  height_ = view.height;
+  const size_t pixels = static_cast<size_t>(width_) * height_;
+  rgba_.assign(pixels, 0u);
+  distance_.assign(pixels, std::numeric_limits<float>::infinity());
+  drawn_ = false;
+  const DepthMesh& mesh = depth.mesh;
+  const unsigned layers = style.layers & (kDepthSurface | kDepthWireframe | kDepthPoints);
+  if (layers == 0 || mesh.triangle_count() == 0) return;
+
+  const PixelRays rays(view, upper_from_view);
+  const Eigen::Isometry3f mesh_from_upper = upper_from_mesh.inverse();
+  const Eigen::Matrix3f mesh_rot = mesh_from_upper.linear();
+  if (method == Method::kRaster) {
+    raster_.Draw(mesh.positions_in_upper, mesh.indices, view, upper_from_view.inverse().cast<float>() * upper_from_mesh);
+  }
+  const bool need_grid = (layers & (kDepthWireframe | kDepthPoints)) != 0;
+  const float wire_half = 0.5f * style.wire_width_px;
+  const float wire_every = static_cast<float>(std::max(1, style.wire_every));
+  const int point_every = std::max(1, style.point_every);
+  const int cols = mesh.cols;
+
+  std::atomic<bool> any{false};
+  tbb::parallel_for(tbb::blocked_range<int>(0, height_, 8), [&](const tbb::blocked_range<int>& rows) {
+    bool local_any = false;
+    for (int y = rows.begin(); y != rows.end(); ++y) {
+      for (int x = 0; x < width_; ++x) {
+        Eigen::Vector3f o, d;
+        rays.Ray(x, y, &o, &d);
+        const Eigen::Vector3f om = mesh_from_upper * o, dm = mesh_rot * d;
+        std::uint32_t k[3];
+        if (method == Method::kRaster) {
+          const std::uint32_t tri = raster_.TriangleAt(x, y);
+          if (tri == DomeRaster::kNoTriangle) continue;
+          for (int i = 0; i < 3; ++i) k[i] = mesh.indices[3 * static_cast<size_t>(tri) + i];
+        } else {
+          RTCRayHit rh;
+          rh.ray.org_x = om.x(); rh.ray.org_y = om.y(); rh.ray.org_z = om.z();
+          rh.ray.dir_x = dm.x(); rh.ray.dir_y = dm.y(); rh.ray.dir_z = dm.z();
+          rh.ray.tnear = 0.0f;
+          rh.ray.tfar = std::numeric_limits<float>::infinity();
+          rh.ray.time = 0.0f;
+          rh.ray.mask = 0xFFFFFFFF;
+          rh.ray.id = 0;
+          rh.ray.flags = 0;
+          rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+          rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+          RTCIntersectContext context;
+          rtcInitIntersectContext(&context);
+          rtcIntersect1(depth.scene(), &context, &rh);
+          if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) continue;
+          const auto tri = depth.geometry->Triangle(rh.hit.primID);
+          for (int i = 0; i < 3; ++i) k[i] = tri[i];
+        }
+        const Eigen::Vector3f& p0 = mesh.positions_in_upper[k[0]];
+        const Eigen::Vector3f& p1 = mesh.positions_in_upper[k[1]];
+        const Eigen::Vector3f& p2 = mesh.positions_in_upper[k[2]];
+        float t, b1, b2;
+        if (!CrossPlane(p0, p1, p2, om, dm, &t, &b1, &b2)) continue;
+        // The raster and Embree may report a triangle for a pixel whose centre lies a hair
+        // outside it (shared edges, float rounding): clamp into the triangle.
+        b1 = std::clamp(b1, 0.0f, 1.0f);
+        b2 = std::clamp(b2, 0.0f, 1.0f - b1);
+        const float w[3] = {1.0f - b1 - b2, b1, b2};
+        t = std::max(0.0f, t);
+
+        Eigen::Vector3f colour(0.0f, 0.0f, 0.0f);
+        float alpha = 0.0f;
+        if (layers & kDepthSurface) {
+          for (int i = 0; i < 3; ++i) {
+            const auto& c = mesh.rgb[k[i]];
+            colour += w[i] * Eigen::Vector3f(c[0], c[1], c[2]);
+          }
+          alpha = 1.0f;
+        }
+        if (need_grid) {
+          // Grid coordinates (vertex column, row) at this pixel and at its right and lower
+          // neighbours, on this triangle's plane: their differences are the grid's scale in
+          // pixels here.
+          const Eigen::Vector2f g[3] = {{static_cast<float>(k[0] % cols), static_cast<float>(k[0] / cols)},
+                                        {static_cast<float>(k[1] % cols), static_cast<float>(k[1] / cols)},
+                                        {static_cast<float>(k[2] % cols), static_cast<float>(k[2] / cols)}};
+          auto grid_at = [&](float c1, float c2) { return (1.0f - c1 - c2) * g[0] + c1 * g[1] + c2 * g[2]; };
+          const Eigen::Vector2f here = grid_at(b1, b2);
+          Eigen::Matrix2f jac;  // d(grid) / d(pixel), columns x and y
+          bool have_jac = true;
+          for (int axis = 0; axis < 2 && have_jac; ++axis) {
+            Eigen::Vector3f on, dn;
+            rays.RayAt(static_cast<float>(x) + 0.5f + (axis == 0), static_cast<float>(y) + 0.5f + (axis == 1), &on, &dn);
+            float tn, c1, c2;
+            have_jac = CrossPlane(p0, p1, p2, mesh_from_upper * on, mesh_rot * dn, &tn, &c1, &c2) && tn > 0.0f;
+            if (have_jac) jac.col(axis) = grid_at(c1, c2) - here;
+          }
+          if (have_jac && (layers & kDepthPoints)) {
+            const Eigen::Vector2f nearest(point_every * std::round(here.x() / point_every),
+                                          point_every * std::round(here.y() / point_every));
+            const float det = jac.determinant();
+            if (nearest.x() < static_cast<float>(cols) && nearest.y() < static_cast<float>(mesh.rows) &&
+                std::abs(det) > 1e-12f) {
+              const size_t kv = static_cast<size_t>(nearest.y()) * cols + static_cast<size_t>(nearest.x());
+              if (mesh.valid[kv]) {
+                const Eigen::Vector2f offset_px = jac.inverse() * (nearest - here);
+                const auto& c = mesh.rgb[kv];
+                Over(Eigen::Vector3f(c[0], c[1], c[2]), Coverage(offset_px.norm(), style.point_radius_px), &colour,
+                     &alpha);
+              }
+            }
+          }
+          if (have_jac && (layers & kDepthWireframe)) {
+            float cover = 0.0f;
+            for (int axis = 0; axis < 2; ++axis) {
+              const float v = here[axis];
+              const float off = std::abs(v - wire_every * std::round(v / wire_every));
+              const float rate = jac.row(axis).norm();  // grid units per pixel across the line
+              if (rate > 1e-9f) cover = std::max(cover, Coverage(off / rate, wire_half));
+            }
+            if (cover > 0.0f) {
+              const float h = w[0] * mesh.height_m[k[0]] + w[1] * mesh.height_m[k[1]] + w[2] * mesh.height_m[k[2]];
+              const auto c = HeightColour(h, style.height_range_m);
+              Over(Eigen::Vector3f(c[0], c[1], c[2]), cover, &colour, &alpha);
+            }
+          }
+        }
+        if (alpha <= 0.0f) continue;
+        const size_t pixel = static_cast<size_t>(y) * width_ + x;
+        std::uint32_t packed = static_cast<std::uint32_t>(std::lround(std::min(1.0f, alpha) * 255.0f)) << 24;
+        for (int ch = 0; ch < 3; ++ch) {
+          packed |= static_cast<std::uint32_t>(std::clamp(std::lround(colour[ch]), 0L, 255L)) << (8 * ch);
+        }
+        if ((packed >> 24) == 0) continue;
+        rgba_[pixel] = packed;
+        distance_[pixel] = t;
+        local_any = true;
+      }
+    }
+    if (local_any) any.store(true, std::memory_order_relaxed);
+  });
+  drawn_ = any.load();
+}
+
+}  // namespace excaview::scene

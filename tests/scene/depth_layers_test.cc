@@ -1,0 +1,423 @@
+// The depth layers on a synthetic flat ground seen from above, where the answer is known: the
+// colour map's stops, the wireframe's and the dots' sizes in pixels, the surface's colours,
+// raster and trace agreeing, the legend, and the mesh export read back.
+#include "scene/depth_layers.h"
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+
+#include <assimp/Importer.hpp>
+#include <assimp/postprocess.h>
+#include <assimp/scene.h>
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+#include <unistd.h>
+
+#include "scene/mesh_export.h"
+#include "scene/rgbd_sensor.h"
+#include "scene/virtual_camera.h"
+
+namespace excaview::scene {
+namespace {
+
+namespace fs = std::filesystem;
+
+// The default 640 x 480 sensor 3 m above the ground looking straight down over the origin, the
+// image's x along the upper frame's x.
+const Eigen::Isometry3d kUpperFromSensorDown =
+    LookAt(Eigen::Vector3d(0.0, 0.0, 3.0), Eigen::Vector3d(0.0, 0.0, 0.0), Eigen::Vector3d::UnitX());
+
+// A depth frame with every pixel at `depth_mm` and a colour that encodes the pixel.
+RgbdFrame PlaneFrame(const RgbdSensor& sensor, std::uint16_t depth_mm) {
+  RgbdFrame frame;
+  frame.depth_mm = cv::Mat(sensor.intrinsics.height, sensor.intrinsics.width, CV_16UC1, cv::Scalar(depth_mm));
+  frame.rgb.create(sensor.intrinsics.height, sensor.intrinsics.width, CV_8UC3);
+  for (int y = 0; y < frame.rgb.rows; ++y)
+    for (int x = 0; x < frame.rgb.cols; ++x) frame.rgb.at<cv::Vec3b>(y, x) = cv::Vec3b(x / 3, y / 2, 90);
+  frame.capture_us = 1000;
+  return frame;
+}
+
+struct Fixture {
+  std::shared_ptr<EmbreeDevice> device;
+  DepthMeshFrame depth;
+};
+
+// The mesh of PlaneFrame at `depth_mm` (depth 3000: the ground itself).
+Fixture FlatMesh(std::uint16_t depth_mm) {
+  Fixture f;
+  f.device = *EmbreeDevice::Create(2);
+  const RgbdSensor sensor;
+  auto builder = DepthMeshBuilder::Create(sensor);
+  EXPECT_TRUE(builder.ok());
+  EXPECT_TRUE(builder->Build(PlaneFrame(sensor, depth_mm), kUpperFromSensorDown, Eigen::Isometry3d::Identity(),
+                             &f.depth.mesh)
+                  .ok());
+  auto geometry = DepthMeshGeometry::Create(f.device, f.depth.mesh.vertex_count(), f.depth.mesh.max_triangle_count());
+  EXPECT_TRUE(geometry.ok());
+  f.depth.geometry = std::move(*geometry);
+  EXPECT_TRUE(f.depth.geometry->Update(f.depth.mesh).ok());
+  return f;
+}
+
+// Straight down over the origin at 1 cm per pixel.
+VirtualCamera TopView() {
+  VirtualCamera view;
+  view.projection = Projection::kOrthographic;
+  view.width = 600;
+  view.height = 440;
+  view.metres_per_pixel = 0.01;
+  view.parent_from_view = LookAt(Eigen::Vector3d(0.0, 0.0, 10.0), Eigen::Vector3d::Zero(), Eigen::Vector3d::UnitX());
+  return view;
+}
+
+// Sum of coverage over the view, in pixels, and the number of pixels with any.
+struct Cover {
+  double alpha_px = 0.0;
+  int pixels = 0;
+};
+Cover Measure(const DepthLayerImage& image) {
+  Cover c;
+  for (size_t p = 0; p < static_cast<size_t>(image.width()) * image.height(); ++p) {
+    const int a = static_cast<int>(image.rgba(p) >> 24);
+    c.alpha_px += a / 255.0;
+    c.pixels += a > 0;
+  }
+  return c;
+}
+
+TEST(HeightColour, StopsAndClamping) {
+  using C = std::array<std::uint8_t, 3>;
+  EXPECT_EQ(HeightColour(-1.0f, 1.0f), (C{0, 0, 255}));
+  EXPECT_EQ(HeightColour(-0.5f, 1.0f), (C{0, 255, 255}));
+  EXPECT_EQ(HeightColour(0.0f, 1.0f), (C{0, 255, 0}));
+  EXPECT_EQ(HeightColour(0.5f, 1.0f), (C{255, 255, 0}));
+  EXPECT_EQ(HeightColour(1.0f, 1.0f), (C{255, 0, 0}));
+  EXPECT_EQ(HeightColour(-7.0f, 1.0f), (C{0, 0, 255}));
+  EXPECT_EQ(HeightColour(7.0f, 1.0f), (C{255, 0, 0}));
+  EXPECT_EQ(HeightColour(1.0f, 2.0f), (C{255, 255, 0}));  // the range scales the map
+  EXPECT_EQ(HeightColour(-0.25f, 1.0f), (C{0, 255, 128}));
+  EXPECT_EQ(HeightColour(std::numeric_limits<float>::quiet_NaN(), 1.0f), (C{0, 255, 0}));
+}
+
+TEST(DepthLayers, SurfaceCoversTheSensorFootprintInItsColours) {
+  Fixture f = FlatMesh(3000);
+  DepthLayerImage image;
+  DepthLayerStyle style;
+  style.layers = kDepthSurface;
+  image.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+             DepthLayerImage::Method::kRaster);
+  ASSERT_TRUE(image.drawn());
+  // The footprint of the grid's vertices: (639 - 0) px * 3 m / 457 px by 638 px rows... in
+  // metres, i.e. 4.19 m x 3.13 m, 1 cm pixels.
+  const double fx = 457.0, z = 3.0;
+  const double along_x = (638.0) * z / fx, along_y = (478.0) * z / fx;
+  const Cover c = Measure(image);
+  EXPECT_NEAR(c.pixels, along_x * along_y * 1e4, 0.01 * along_x * along_y * 1e4);
+  // Opaque, at the distance from the view's plane (10 m) to the ground.
+  const size_t centre = static_cast<size_t>(220) * 600 + 300;
+  EXPECT_EQ(image.rgba(centre) >> 24, 255u);
+  EXPECT_NEAR(image.distance(centre), 10.0f, 1e-4);
+  // The colour is the colour image's at the sensor pixel above the point: the point under the
+  // view's centre is the sensor's principal point (320, 240).
+  const std::uint32_t c0 = image.rgba(centre);
+  EXPECT_NEAR(static_cast<int>(c0 & 0xFF), 320 / 3, 1);
+  EXPECT_NEAR(static_cast<int>((c0 >> 8) & 0xFF), 240 / 2, 1);
+  EXPECT_EQ(static_cast<int>((c0 >> 16) & 0xFF), 90);
+  // Outside the footprint nothing.
+  EXPECT_EQ(image.rgba(5), 0u);
+  EXPECT_TRUE(std::isinf(image.distance(5)));
+}
+
+TEST(DepthLayers, WireframeLinesHaveTheirWidthInPixelsAndTheHeightColour) {
+  Fixture f = FlatMesh(3000);
+  DepthLayerImage surface, wire;
+  DepthLayerStyle style;
+  style.layers = kDepthSurface;
+  surface.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+               DepthLayerImage::Method::kRaster);
+  style.layers = kDepthWireframe;
+  wire.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+            DepthLayerImage::Method::kRaster);
+  // Lines every wire_every vertices of step 2 pixels: 12 * 2 * 3 m / 457 px = 15.76 cm apart,
+  // 1.5 px wide, in both directions: 1 - (1 - 1.5 / 15.76)^2 of the area.
+  const double period_px = style.wire_every * 2 * 3.0 / 457.0 / 0.01;
+  const double expected = 1.0 - std::pow(1.0 - style.wire_width_px / period_px, 2);
+  const double area = Measure(surface).pixels;
+  const double fraction = Measure(wire).alpha_px / area;
+  RecordProperty("wire_fraction", std::to_string(fraction));
+  EXPECT_NEAR(fraction, expected, 0.08 * expected);
+  // Where a line is fully drawn it has the ground's colour (height 0: green), and the mesh's
+  // distance; between lines nothing, so the dome shows.
+  int opaque = 0;
+  for (size_t p = 0; p < static_cast<size_t>(600) * 440; ++p) {
+    const std::uint32_t c = wire.rgba(p);
+    if ((c >> 24) == 0) {
+      EXPECT_TRUE(std::isinf(wire.distance(p)));
+      continue;
+    }
+    EXPECT_NEAR(wire.distance(p), 10.0f, 1e-3);
+    if ((c >> 24) == 255) {
+      ++opaque;
+      EXPECT_EQ(c & 0xFFFFFF, 0x00FF00u);
+    }
+  }
+  EXPECT_GT(opaque, 1000);
+}
+
+TEST(DepthLayers, WireframeColourFollowsHeight) {
+  Fixture f = FlatMesh(2500);  // a plane 0.5 m above the ground
+  DepthLayerImage wire;
+  DepthLayerStyle style;
+  style.layers = kDepthWireframe;
+  wire.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+            DepthLayerImage::Method::kRaster);
+  int opaque = 0;
+  for (size_t p = 0; p < static_cast<size_t>(600) * 440; ++p) {
+    const std::uint32_t c = wire.rgba(p);
+    if ((c >> 24) != 255) continue;
+    ++opaque;
+    EXPECT_EQ(c & 0xFFFFFF, 0x00FFFFu);  // +0.5 of the 1 m range: yellow (R, G = 255)
+    EXPECT_NEAR(wire.distance(p), 9.5f, 1e-3);
+  }
+  EXPECT_GT(opaque, 500);
+}
+
+TEST(DepthLayers, PointsAreDotsOfTheirRadius) {
+  Fixture f = FlatMesh(3000);
+  DepthLayerImage surface, points;
+  DepthLayerStyle style;
+  style.layers = kDepthSurface;
+  surface.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+               DepthLayerImage::Method::kRaster);
+  style.layers = kDepthPoints;
+  style.point_every = 8;
+  points.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+              DepthLayerImage::Method::kRaster);
+  // One dot per 8 x 8 vertices, each pi r^2 (plus the ramp's pi / 12) pixels.
+  const double period_px = style.point_every * 2 * 3.0 / 457.0 / 0.01;
+  const double r = style.point_radius_px;
+  const double expected = M_PI * (r * r + 1.0 / 12.0) / (period_px * period_px);
+  const double fraction = Measure(points).alpha_px / Measure(surface).pixels;
+  RecordProperty("point_fraction", std::to_string(fraction));
+  EXPECT_NEAR(fraction, expected, 0.1 * expected);
+}
+
+TEST(DepthLayers, RasterAndTraceDrawTheSamePicture) {
+  Fixture f = FlatMesh(3000);
+  // A wavy surface so that triangles are not coplanar: heights from the depth image.
+  const RgbdSensor sensor;
+  RgbdFrame frame = PlaneFrame(sensor, 3000);
+  for (int y = 0; y < frame.depth_mm.rows; ++y)
+    for (int x = 0; x < frame.depth_mm.cols; ++x)
+      frame.depth_mm.at<std::uint16_t>(y, x) =
+          static_cast<std::uint16_t>(3000 + 300 * std::sin(x * 0.03) * std::cos(y * 0.02));
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &f.depth.mesh).ok());
+  ASSERT_TRUE(f.depth.geometry->Update(f.depth.mesh).ok());
+
+  VirtualCamera oblique;
+  oblique.projection = Projection::kPinhole;
+  oblique.width = 480;
+  oblique.height = 270;
+  oblique.horizontal_fov_deg = 70.0;
+  oblique.parent_from_view = LookAt(Eigen::Vector3d(-4.0, -3.0, 2.5), Eigen::Vector3d(0.0, 0.0, -0.2));
+  for (const VirtualCamera& view : {TopView(), oblique}) {
+    DepthLayerImage raster, trace;
+    const DepthLayerStyle style;  // surface and wireframe
+    raster.Draw(f.depth, Eigen::Isometry3f::Identity(), view, view.parent_from_view, style, DepthLayerImage::Method::kRaster);
+    trace.Draw(f.depth, Eigen::Isometry3f::Identity(), view, view.parent_from_view, style, DepthLayerImage::Method::kTrace);
+    const size_t n = static_cast<size_t>(view.width) * view.height;
+    size_t covered = 0, differ = 0;
+    double worst_distance = 0.0;
+    for (size_t p = 0; p < n; ++p) {
+      const std::uint32_t a = raster.rgba(p), b = trace.rgba(p);
+      covered += (a >> 24) > 0;
+      int d = 0;
+      for (int ch = 0; ch < 4; ++ch) d = std::max(d, std::abs(static_cast<int>((a >> (8 * ch)) & 0xFF) - static_cast<int>((b >> (8 * ch)) & 0xFF)));
+      // A pixel on a silhouette may see the front surface in one and the one behind in the
+      // other: such pixels count as differing too.
+      const bool far_apart = (a >> 24) > 0 && (b >> 24) > 0 && std::abs(raster.distance(p) - trace.distance(p)) > 1e-3f;
+      differ += d > 2 || far_apart;
+      if ((a >> 24) > 0 && (b >> 24) > 0 && !far_apart) {
+        worst_distance = std::max(worst_distance, static_cast<double>(std::abs(raster.distance(p) - trace.distance(p))));
+      }
+    }
+    RecordProperty(view.projection == Projection::kPinhole ? "differ_pinhole" : "differ_ortho", std::to_string(differ));
+    EXPECT_GT(covered, n / 10);
+    // Only pixels on a triangle's edge, where the two pick different neighbours, may differ.
+    EXPECT_LT(differ, covered / 200) << "of " << covered;
+    EXPECT_LT(worst_distance, 1e-3);
+  }
+}
+
+TEST(DepthLayers, MeshPlacedByUpperFromMesh) {
+  // A mesh kept from an earlier frame is drawn where the machine has turned it to.
+  Fixture f = FlatMesh(3000);
+  DepthLayerImage image;
+  DepthLayerStyle style;
+  style.layers = kDepthSurface;
+  const Eigen::Isometry3f shift(Eigen::Translation3f(0.5f, 0.0f, 0.0f));
+  image.Draw(f.depth, shift, TopView(), TopView().parent_from_view, style, DepthLayerImage::Method::kRaster);
+  DepthLayerImage unshifted;
+  unshifted.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+                 DepthLayerImage::Method::kRaster);
+  // The top view has the upper frame's x up in the image: 0.5 m is 50 rows.
+  for (int y = 100; y < 300; y += 17) {
+    for (int x = 100; x < 500; x += 23) {
+      const std::uint32_t a = image.rgba(static_cast<size_t>(y - 50) * 600 + x);
+      const std::uint32_t b = unshifted.rgba(static_cast<size_t>(y) * 600 + x);
+      ASSERT_EQ(a >> 24, 255u);
+      for (int ch = 0; ch < 3; ++ch) {
+        EXPECT_NEAR(static_cast<int>((a >> (8 * ch)) & 0xFF), static_cast<int>((b >> (8 * ch)) & 0xFF), 1) << x << "," << y;
+      }
+    }
+  }
+}
+
+TEST(DepthLayers, NoLayersDrawsNothing) {
+  Fixture f = FlatMesh(3000);
+  DepthLayerImage image;
+  DepthLayerStyle style;
+  style.layers = 0;
+  image.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+             DepthLayerImage::Method::kRaster);
+  EXPECT_FALSE(image.drawn());
+  EXPECT_EQ(Measure(image).pixels, 0);
+}
+
+TEST(DepthLayers, CompositeIsPremultipliedOver) {
+  std::uint8_t behind[3] = {200, 100, 0};
+  CompositeDepthLayer(0u, behind);  // nothing over it
+  EXPECT_EQ(behind[0], 200);
+  // Half-covered green (premultiplied: 0, 128, 0) over it.
+  CompositeDepthLayer((128u << 24) | (128u << 8), behind);
+  EXPECT_NEAR(behind[0], 100, 1);
+  EXPECT_NEAR(behind[1], 128 + 50, 1);
+  EXPECT_EQ(behind[2], 0);
+}
+
+TEST(HeightLegend, DrawsTheColourMapBottomLeft) {
+  cv::Mat rgb(480, 640, CV_8UC3, cv::Scalar(255, 255, 255));
+  DrawHeightLegend(1.0f, &rgb);
+  // Somewhere in the lower left there is the red top, green middle and blue bottom of the bar.
+  auto find = [&](cv::Vec3b colour) {
+    for (int y = rgb.rows / 2; y < rgb.rows; ++y)
+      for (int x = 0; x < 60; ++x)
+        if (rgb.at<cv::Vec3b>(y, x) == colour) return true;
+    return false;
+  };
+  EXPECT_TRUE(find({255, 0, 0}));
+  EXPECT_TRUE(find({0, 255, 0}));
+  EXPECT_TRUE(find({0, 0, 255}));
+  // The top right stays as it was.
+  EXPECT_EQ(rgb.at<cv::Vec3b>(10, 630), cv::Vec3b(255, 255, 255));
+  cv::Mat tiny(40, 40, CV_8UC3, cv::Scalar(1, 2, 3));
+  const cv::Mat before = tiny.clone();
+  DrawHeightLegend(1.0f, &tiny);  // no room: left alone
+  EXPECT_EQ(cv::norm(tiny, before, cv::NORM_INF), 0.0);
+}
+
+class MeshExport : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("excaview_mesh_export_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  fs::path dir_;
+};
+
+TEST_F(MeshExport, PlyAndGlbReadBackInTheBaseFrame) {
+  Fixture f = FlatMesh(3000);
+  // Holes: a block without returns; their vertices must not be written.
+  const RgbdSensor sensor;
+  RgbdFrame frame = PlaneFrame(sensor, 3000);
+  frame.depth_mm(cv::Rect(100, 100, 200, 100)).setTo(0);
+  auto builder = DepthMeshBuilder::Create(sensor);
+  // Swung by 90 degrees: the base frame is the upper frame turned.
+  const Eigen::Isometry3d base_from_upper(Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitZ()));
+  ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, base_from_upper, &f.depth.mesh).ok());
+  std::vector<Eigen::Vector3f> in_base;
+  f.depth.mesh.PositionsInBase(&in_base);
+  Eigen::AlignedBox3f expected_box;
+  std::vector<bool> used(f.depth.mesh.vertex_count(), false);
+  for (std::uint32_t k : f.depth.mesh.indices) used[k] = true;
+  size_t used_count = 0;
+  for (size_t k = 0; k < used.size(); ++k) {
+    if (!used[k]) continue;
+    ++used_count;
+    expected_box.extend(in_base[k]);
+  }
+  for (const char* name : {"mesh.ply", "mesh.glb", "MESH.GLTF", "mesh.obj"}) {
+    SCOPED_TRACE(name);
+    const fs::path path = dir_ / name;
+    ASSERT_TRUE(ExportDepthMesh(f.depth.mesh, path).ok());
+    EXPECT_FALSE(fs::exists(path.string() + ".partial"));
+    Assimp::Importer importer;
+    const aiScene* scene = importer.ReadFile(path.string(), 0);
+    ASSERT_NE(scene, nullptr) << importer.GetErrorString();
+    ASSERT_EQ(scene->mNumMeshes, 1u);
+    const aiMesh* m = scene->mMeshes[0];
+    EXPECT_EQ(m->mNumFaces, f.depth.mesh.triangle_count());
+    // OBJ readers merge nothing either, but count positions per face corner as they come.
+    if (std::string(name) != "mesh.obj") {
+      EXPECT_EQ(m->mNumVertices, used_count);
+      ASSERT_TRUE(m->HasVertexColors(0));
+    }
+    Eigen::AlignedBox3f box;
+    for (unsigned i = 0; i < m->mNumVertices; ++i) box.extend(Eigen::Vector3f(m->mVertices[i].x, m->mVertices[i].y, m->mVertices[i].z));
+    EXPECT_LT((box.min() - expected_box.min()).norm(), 1e-4) << box.min().transpose() << " / " << box.max().transpose()
+                                                              << " vs " << expected_box.min().transpose() << " / "
+                                                              << expected_box.max().transpose();
+    EXPECT_LT((box.max() - expected_box.max()).norm(), 1e-4);
+  }
+  // The footprint's long side (the sensor's image x) lies along the upper frame's y and, swung
+  // by 90 degrees, along base x: the export is in base, not upper.
+  Eigen::AlignedBox3f upper_box;
+  for (size_t k = 0; k < used.size(); ++k)
+    if (used[k]) upper_box.extend(f.depth.mesh.positions_in_upper[k]);
+  EXPECT_GT(upper_box.sizes().y(), upper_box.sizes().x() + 0.5f);
+  EXPECT_GT(expected_box.sizes().x(), expected_box.sizes().y() + 0.5f);
+}
+
+TEST_F(MeshExport, BadRequestsAreClearErrors) {
+  Fixture f = FlatMesh(3000);
+  auto s = ExportDepthMesh(f.depth.mesh, dir_ / "mesh.stl");
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find(".ply"), std::string::npos) << s.message();
+  s = ExportDepthMesh(f.depth.mesh, dir_ / "no_such_dir" / "mesh.ply");
+  EXPECT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("no_such_dir"), std::string::npos) << s.message();
+  EXPECT_FALSE(fs::exists(dir_ / "no_such_dir"));
+  DepthMesh empty;
+  EXPECT_EQ(ExportDepthMesh(empty, dir_ / "empty.ply").code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_FALSE(fs::exists(dir_ / "empty.ply"));
+}
+
+TEST_F(MeshExport, RgbdFilesReadBackWithClearErrors) {
+  const RgbdSensor sensor;
+  const RgbdFrame frame = PlaneFrame(sensor, 2345);
+  ASSERT_TRUE(cv::imwrite((dir_ / "depth.png").string(), frame.depth_mm));
+  auto read = ReadRgbdFiles(sensor, dir_ / "depth.png", "");
+  ASSERT_TRUE(read.ok()) << read.status();
+  EXPECT_EQ(read->depth_mm.at<std::uint16_t>(10, 10), 2345);
+  EXPECT_EQ(read->rgb.at<cv::Vec3b>(10, 10), cv::Vec3b(128, 128, 128));
+  EXPECT_EQ(ReadRgbdFiles(sensor, dir_ / "missing.png", "").status().code(), absl::StatusCode::kNotFound);
+  cv::Mat eight_bit(480, 640, CV_8UC1, cv::Scalar(3));
+  ASSERT_TRUE(cv::imwrite((dir_ / "eight.png").string(), eight_bit));
+  auto bad = ReadRgbdFiles(sensor, dir_ / "eight.png", "");
+  EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(bad.status().message().find("16-bit"), std::string::npos) << bad.status();
+  cv::Mat small(100, 100, CV_16UC1, cv::Scalar(1000));
+  ASSERT_TRUE(cv::imwrite((dir_ / "small.png").string(), small));
+  auto wrong = ReadRgbdFiles(sensor, dir_ / "small.png", "");
+  EXPECT_EQ(wrong.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(wrong.status().message().find("small.png"), std::string::npos) << wrong.status();
+}
+
+}  // namespace
+}  // namespace excaview::scene
