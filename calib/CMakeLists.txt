@@ -1,5 +1,5 @@
 # calib: camera models behind one interface, calibration file I/O and procedures (DLT, camera
-# pose from points, extrinsics from ArUco markers on the ground).
+# pose from points, extrinsics from ArUco markers on the ground, hand-eye calibration).
 add_library(excaview_calib
   camera_model.cc
   calib_io.cc
@@ -11,6 +11,7 @@ add_library(excaview_calib
   rigid.cc
   aruco_detect.cc
   ground_markers.cc
+  hand_eye.cc
 )
 target_include_directories(excaview_calib PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(excaview_calib

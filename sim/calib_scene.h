@@ -11,11 +11,17 @@
 //    the cloth and the obstacles, that every simulated camera sees several markers of, and
 //    neighbouring cameras share markers of; SimCalibrationPose is a joint pose with the arm
 //    raised so that it hides none of them.
+//  - BoardDecals lays a marker board (calib/hand_eye.h) face up on the ground: its markers
+//    without margins over one white backing, so neighbouring markers closer than a margin do
+//    not paint over each other. SimHandEyeBoard, SimHandEyeBoardPose and SimHandEyePoses are a
+//    board in front of the machine and arm poses (swing, boom and arm all varied) at each of
+//    which the simulated arm RGB-D sensor sees the whole board.
 #pragma once
 
 #include <vector>
 
 #include "calib/ground_markers.h"
+#include "calib/hand_eye.h"
 #include "scene/machine_model.h"
 #include "sim/planar_texture.h"
 #include "sim/site.h"
@@ -26,11 +32,23 @@ namespace excaview::sim {
 constexpr float kPrintBlack = 0.05f;
 constexpr float kPrintWhite = 0.90f;
 
-GroundDecal MarkerDecal(const calib::ArucoDictionary& dictionary, const calib::GroundMarker& marker);
+// `margin_bits`: the white margin drawn around the marker, in bits.
+GroundDecal MarkerDecal(const calib::ArucoDictionary& dictionary, const calib::GroundMarker& marker,
+                        int margin_bits = 2);
 // One decal per layout marker; appended to SiteSpec::decals.
 std::vector<GroundDecal> LayoutDecals(const calib::MarkerLayout& layout);
 
 calib::MarkerLayout SimMarkerLayout();
 scene::JointAngles SimCalibrationPose();
+
+// The board lying face up with its frame at `base_from_board` (a turn about the vertical and a
+// shift on the ground; anything else is not flat on the ground and aborts), with a white
+// backing that reaches `margin_m` beyond its markers. Markers first: the first decal wins.
+std::vector<GroundDecal> BoardDecals(const calib::MarkerBoard& board, const Eigen::Isometry3d& base_from_board,
+                                     double margin_m);
+
+calib::MarkerBoard SimHandEyeBoard();
+Eigen::Isometry3d SimHandEyeBoardPose();
+std::vector<scene::JointAngles> SimHandEyePoses();
 
 }  // namespace excaview::sim

@@ -19,9 +19,11 @@
 #include "calib/dlt.h"
 #include "calib/ground_markers.h"
 #include "calib/ground_pose.h"
+#include "calib/hand_eye.h"
 #include "calib/rigid.h"
 #include "scene/image_io.h"
 #include "scene/machine_model.h"
+#include "scene/rgbd_sensor.h"
 #include "scene/rig.h"
 #include "tools/cli_args.h"
 
@@ -41,9 +43,13 @@ Subcommands:
   extrinsics --rig RIG.yaml --layout LAYOUT.yaml --images A.jpg,B.jpg,... -o OUT.yaml
                              every fisheye's pose on the machine from ArUco markers lying on
                              the ground at known places; writes the rig, prints a JSON report
+  hand-eye --rig RIG.yaml --poses POSES.csv --board BOARD.yaml -o OUT.yaml
+                             the arm RGB-D sensor's pose on its link (arm_from_sensor) and the
+                             board's pose in the base frame, from >= 5 arm poses and the
+                             sensor's colour images of a fixed ArUco board; writes the rig,
+                             prints a JSON report
 
 Not yet available:
-  hand-eye                   RGB-D hand-eye and robot-world calibration from ArUco markers
   intrinsics                 fisheye intrinsics from checkerboard images
 
 See docs/CALIBRATION.md.
@@ -110,8 +116,35 @@ seams: for each pair of cameras that detected the same marker corner, the distan
 ground between the two cameras' back-projections of that corner.
 )";
 
+constexpr char kHandEyeUsage[] = R"(excaview-calib hand-eye: robot-world / hand-eye calibration of the arm
+RGB-D sensor: its pose on its link (the rig's arm_from_sensor) and the pose of a marker board
+fixed in the world, from arm poses (joint angles) and the sensor's colour image at each.
+
+Options:
+  --rig RIG.yaml             the rig: machine (forward kinematics), rgbd section (link,
+                             intrinsics; its arm_from_sensor is a fallback start)
+  --poses POSES.csv          header image,JOINT,... (JOINT_deg for degrees), then per pose the
+                             colour image (relative to the file's folder) and the joint angles
+  --board BOARD.yaml         the board: dictionary and grid {markers_x, markers_y,
+                             marker_size_m, separation_m[, first_id]}, or a marker layout on the
+                             board's plane (docs/CALIBRATION.md)
+  -o, --output OUT.yaml      the rig with the rgbd section's arm_from_sensor replaced
+  --min-corners N            an image with fewer board corners is skipped (default 8, >= 4)
+  --help                     this text
+
+Use at least 5 poses (10 or more), the whole board in view in each, and vary the swing as well
+as boom and arm: boom, arm and bucket turn about parallel axes, and rotations about one axis
+leave the sensor's position along it undetermined (a warning).
+
+Output: the rig file, progress per image and warnings on stderr, and on stdout one line of JSON:
+  {"arm_from_sensor": {"xyz": [...], "rpy_deg": [...]}, "base_from_board": {...},
+   "rms_px": x, "max_px": x, "start": {"method": s, "rms_px": x}, "motion_axis_spread_deg": x,
+   "images": [{"image": s, "line": n, "used": b, "corners": n, "rms_px": x, "max_px": x,
+     "dropped": [ids], "skipped": s}, ...], "warnings": [s, ...]}
+)";
+
 // Subcommands the design plans; naming them apart from typos tells the user they are coming.
-constexpr const char* kPlanned[] = {"hand-eye", "intrinsics"};
+constexpr const char* kPlanned[] = {"intrinsics"};
 
 // A subcommand's options; nullopt after printing its usage for --help / -h.
 absl::StatusOr<std::optional<CliArgs>> ParseSubcommand(const char* name, int argc, char** argv,
@@ -357,6 +390,143 @@ absl::Status RunExtrinsics(int argc, char** argv) {
   return absl::OkStatus();
 }
 
+std::string JsonString(const std::string& text) {
+  std::string out = "\"";
+  for (const char c : text) {
+    if (c == '"' || c == '\\') {
+      out += '\\';
+      out += c;
+    } else if (static_cast<unsigned char>(c) < 0x20) {
+      out += absl::StrFormat("\\u%04x", c);
+    } else {
+      out += c;
+    }
+  }
+  return out + "\"";
+}
+
+absl::Status RunHandEye(int argc, char** argv) {
+  auto parsed = ParseSubcommand("hand-eye", argc, argv, {"rig", "poses", "board", "o", "output", "min-corners"},
+                                kHandEyeUsage);
+  if (!parsed.ok()) return parsed.status();
+  if (!parsed->has_value()) return absl::OkStatus();
+  const CliArgs& args = **parsed;
+  const std::string rig_path = args.Get("rig");
+  const std::string poses_path = args.Get("poses");
+  const std::string board_path = args.Get("board");
+  const std::string output = args.Get("output", args.Get("o"));
+  if (rig_path.empty()) return absl::InvalidArgumentError("hand-eye: --rig RIG.yaml is required");
+  if (poses_path.empty()) return absl::InvalidArgumentError("hand-eye: --poses POSES.csv is required");
+  if (board_path.empty()) return absl::InvalidArgumentError("hand-eye: --board BOARD.yaml is required");
+  if (output.empty()) return absl::InvalidArgumentError("hand-eye: -o OUT.yaml is required");
+  auto min_corners = GetInt(args, "min-corners", 8, "hand-eye");
+  if (!min_corners.ok()) return min_corners.status();
+  if (*min_corners < 4) return absl::InvalidArgumentError("hand-eye: --min-corners must be at least 4");
+
+  auto rig = scene::ReadRig(rig_path);
+  if (!rig.ok()) return rig.status();
+  if (!rig->rgbd) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("hand-eye: the rig '", rig_path, "' has no rgbd section (docs/RIG.md): nothing to calibrate"));
+  }
+  const scene::RgbdSensor& sensor = *rig->rgbd;
+  auto board = calib::ReadMarkerBoard(board_path);
+  if (!board.ok()) return board.status();
+  auto poses = calib::ReadArmPosesCsv(poses_path);
+  if (!poses.ok()) return poses.status();
+  auto machine = scene::MachineModel::Load(rig->machine);
+  if (!machine.ok()) return machine.status();
+  const int link = machine->LinkIndex(sensor.link);
+  if (link < 0) {
+    return absl::InvalidArgumentError(absl::StrCat("hand-eye: the rgbd sensor's link '", sensor.link,
+                                                   "' is not a link of the machine '", machine->robot_name(), "'"));
+  }
+
+  // Every pose and image is checked before any is worked on: a wrong joint name or path fails
+  // at once.
+  std::vector<calib::HandEyeView> views;
+  std::vector<cv::Mat> images;
+  for (const calib::ArmPose& pose : *poses) {
+    const std::string where = absl::StrCat("hand-eye: ", poses_path, ":", pose.line);
+    auto valid = machine->Validate(pose.joints);
+    if (!valid.ok()) return absl::Status(valid.status().code(), absl::StrCat(where, ": ", valid.status().message()));
+    auto image = scene::ReadImage(pose.image);
+    if (!image.ok()) {
+      if (absl::IsNotFound(image.status())) {
+        return absl::NotFoundError(absl::StrCat(where, ": cannot read the image '", pose.image.string(), "'"));
+      }
+      return absl::InvalidArgumentError(absl::StrCat(where, ": '", pose.image.string(), "' is not a readable image"));
+    }
+    if (image->cols != sensor.intrinsics.width || image->rows != sensor.intrinsics.height) {
+      return absl::InvalidArgumentError(absl::StrCat(where, ": the image '", pose.image.string(), "' is ", image->cols,
+                                                     "x", image->rows, ", the sensor's intrinsics ",
+                                                     sensor.intrinsics.width, "x", sensor.intrinsics.height));
+    }
+    calib::HandEyeView view;
+    view.name = pose.image.string();
+    const double swing = valid->count(machine->swing_joint()) ? valid->at(machine->swing_joint()) : 0.0;
+    view.base_from_link = scene::MachineModel::BaseFromUpper(swing) * machine->UpperFromLinks(*valid)[link];
+    views.push_back(std::move(view));
+    images.push_back(*std::move(image));
+  }
+  int with_markers = 0;
+  for (size_t i = 0; i < views.size(); ++i) {
+    auto detected = calib::DetectArucoMarkers(images[i], board->dictionary);
+    if (!detected.ok()) return absl::InvalidArgumentError(absl::StrCat("hand-eye: ", views[i].name, ": ", detected.status().message()));
+    const int corners = calib::AddBoardCorners(*board, *detected, &views[i]);
+    if (corners == 0) {
+      views[i].unusable = absl::StrCat("no ", board->dictionary.name, " marker of the board found");
+    } else {
+      ++with_markers;
+    }
+    std::fprintf(stderr, "excaview-calib hand-eye: %s: %d board markers, %d corners\n", views[i].name.c_str(),
+                 corners / 4, corners);
+  }
+  if (with_markers == 0) {
+    return absl::InvalidArgumentError(absl::StrCat("hand-eye: no ", board->dictionary.name,
+                                                   " marker of the board found in any of the ", views.size(),
+                                                   " images (the board's dictionary or the images are wrong)"));
+  }
+  calib::HandEyeOptions options;
+  options.min_corners = *min_corners;
+  options.link_from_sensor_guess = sensor.link_from_sensor;
+  auto result = calib::SolveHandEye(sensor.intrinsics, views, options);
+  if (!result.ok()) return absl::Status(result.status().code(), absl::StrCat("hand-eye: ", result.status().message()));
+  for (const std::string& w : result->warnings) std::fprintf(stderr, "excaview-calib hand-eye: warning: %s\n", w.c_str());
+  std::fprintf(stderr, "excaview-calib hand-eye: %d poses, %d corners, rms %.3f px, max %.3f px (start: %s, rms %.3f px)\n",
+               result->views_used, result->corners, result->rms_px, result->max_px, result->start_method.c_str(),
+               result->start_rms_px);
+
+  std::string json = absl::StrCat("{\"arm_from_sensor\": ", PoseJson(result->link_from_sensor),
+                                  ", \"base_from_board\": ", PoseJson(result->base_from_board),
+                                  absl::StrFormat(", \"rms_px\": %.6g, \"max_px\": %.6g", result->rms_px, result->max_px),
+                                  ", \"start\": {\"method\": ", JsonString(result->start_method),
+                                  absl::StrFormat(", \"rms_px\": %.6g}, \"motion_axis_spread_deg\": %.6g",
+                                                  result->start_rms_px, result->motion_axis_spread_deg),
+                                  ", \"images\": [");
+  for (size_t i = 0; i < result->views.size(); ++i) {
+    const calib::HandEyeViewResult& v = result->views[i];
+    absl::StrAppend(&json, i ? ", " : "", "{\"image\": ", JsonString(v.name), ", \"line\": ", (*poses)[i].line,
+                    ", \"used\": ", v.used ? "true" : "false", ", \"corners\": ", v.corners);
+    if (v.used) {
+      absl::StrAppend(&json, absl::StrFormat(", \"rms_px\": %.6g, \"max_px\": %.6g", v.rms_px, v.max_px),
+                      ", \"dropped\": ", IdsJson(v.dropped));
+    } else {
+      absl::StrAppend(&json, ", \"skipped\": ", JsonString(v.skipped));
+    }
+    json += "}";
+  }
+  json += "], \"warnings\": [";
+  for (size_t i = 0; i < result->warnings.size(); ++i) absl::StrAppend(&json, i ? ", " : "", JsonString(result->warnings[i]));
+  json += "]}\n";
+
+  scene::Rig out = *rig;
+  out.rgbd->link_from_sensor = result->link_from_sensor;
+  if (auto s = scene::WriteRig(out, output); !s.ok()) return s;
+  std::cout << json;
+  return absl::OkStatus();
+}
+
 absl::Status Run(int argc, char** argv) {
   if (argc < 2) return absl::InvalidArgumentError("missing subcommand (see --help)");
   const std::string command = argv[1];
@@ -368,10 +538,11 @@ absl::Status Run(int argc, char** argv) {
   if (command == "dlt") return RunDlt(argc - 1, argv + 1);
   if (command == "ground-pose") return RunGroundPose(argc - 1, argv + 1);
   if (command == "extrinsics") return RunExtrinsics(argc - 1, argv + 1);
+  if (command == "hand-eye") return RunHandEye(argc - 1, argv + 1);
   for (const char* planned : kPlanned) {
     if (command == planned) {
       return absl::InvalidArgumentError(absl::StrCat(
-          "subcommand '", command, "' is not available yet; only 'dlt', 'ground-pose' and 'extrinsics' are (see --help)"));
+          "subcommand '", command, "' is not available yet; only 'dlt', 'ground-pose', 'extrinsics' and 'hand-eye' are (see --help)"));
     }
   }
   return absl::InvalidArgumentError(

@@ -42,7 +42,6 @@ if ! "$calib" --help | grep -q "^  dlt "; then
   echo "FAIL: --help does not list dlt"; failures=$((failures + 1))
 fi
 expect_error "missing subcommand"
-expect_error "'hand-eye' is not available yet" hand-eye
 expect_error "'intrinsics' is not available yet" intrinsics
 expect_error "unknown subcommand 'dtl'" dtl --pairs "$good"
 expect_error "--pairs FILE.csv is required" dlt
@@ -146,5 +145,45 @@ expect_error "extrinsics: camera 'front' ($tmp/blank.ppm): no DICT_4X4_50 marker
 expect_error "extrinsics: --min-corners must be at least 4" \
   extrinsics --rig "$rig" --layout "$tmp/layout.yaml" --images "$blank4" -o "$tmp/o.yaml" --min-corners 3
 if [ -e "$tmp/o.yaml" ]; then echo "FAIL: a failed extrinsics run wrote its output"; failures=$((failures + 1)); fi
+
+# hand-eye: bad input is an error naming the option, file, line or image (the ground-truth run,
+# with the program end to end, is tests/sim/hand_eye_test.cc).
+if ! "$calib" --help | grep -q "^  hand-eye "; then
+  echo "FAIL: --help does not list hand-eye"; failures=$((failures + 1))
+fi
+printf 'dictionary: DICT_4X4_50\ngrid: {markers_x: 4, markers_y: 3, marker_size_m: 0.4, separation_m: 0.1}\n' > "$tmp/board.yaml"
+{ printf 'P6\n640 480\n255\n'; head -c $((640 * 480 * 3)) /dev/zero | tr '\0' '\200'; } > "$tmp/blank640.ppm"
+printf 'image,swing_joint,boom_joint,arm_joint,bucket_joint\n' > "$tmp/poses.csv"
+for i in 1 2 3; do echo "blank640.ppm,0.$i,-0.5,2.4,0.3" >> "$tmp/poses.csv"; done
+he() { expect_error "$1" hand-eye "${@:2}"; }
+he "hand-eye: --rig RIG.yaml is required" --poses "$tmp/poses.csv" --board "$tmp/board.yaml" -o "$tmp/he.yaml"
+he "hand-eye: --poses POSES.csv is required" --rig "$rig" --board "$tmp/board.yaml" -o "$tmp/he.yaml"
+he "hand-eye: --board BOARD.yaml is required" --rig "$rig" --poses "$tmp/poses.csv" -o "$tmp/he.yaml"
+he "hand-eye: -o OUT.yaml is required" --rig "$rig" --poses "$tmp/poses.csv" --board "$tmp/board.yaml"
+he "hand-eye: --min-corners must be at least 4" --rig "$rig" --poses "$tmp/poses.csv" --board "$tmp/board.yaml" -o "$tmp/he.yaml" --min-corners 3
+he "cannot open '$tmp/noposes.csv'" --rig "$rig" --poses "$tmp/noposes.csv" --board "$tmp/board.yaml" -o "$tmp/he.yaml"
+he "cannot open '$tmp/noboard.yaml'" --rig "$rig" --poses "$tmp/poses.csv" --board "$tmp/noboard.yaml" -o "$tmp/he.yaml"
+svs_rig="$(dirname "${BASH_SOURCE[0]}")/../../docs/examples/svs_real_4cam/rig.yaml"
+he "hand-eye: the rig '$svs_rig' has no rgbd section" --rig "$svs_rig" --poses "$tmp/poses.csv" --board "$tmp/board.yaml" -o "$tmp/he.yaml"
+sed 's/markers_x: 4/markers_x: 40/' "$tmp/board.yaml" > "$tmp/bigboard.yaml"
+he "$tmp/bigboard.yaml:2: the grid's ids 0 to 119 are not all in DICT_4X4_50 (ids 0 to 49)" \
+  --rig "$rig" --poses "$tmp/poses.csv" --board "$tmp/bigboard.yaml" -o "$tmp/he.yaml"
+sed '1s/image,/file,/' "$tmp/poses.csv" > "$tmp/header_poses.csv"
+he "$tmp/header_poses.csv:1: expected the header 'image,JOINT,...'" \
+  --rig "$rig" --poses "$tmp/header_poses.csv" --board "$tmp/board.yaml" -o "$tmp/he.yaml"
+sed '1s/arm_joint/stick_joint/' "$tmp/poses.csv" > "$tmp/joint_poses.csv"
+he "hand-eye: $tmp/joint_poses.csv:2: unknown joint 'stick_joint'" \
+  --rig "$rig" --poses "$tmp/joint_poses.csv" --board "$tmp/board.yaml" -o "$tmp/he.yaml"
+sed '3s/,-0.5,/,-3,/' "$tmp/poses.csv" > "$tmp/limit_poses.csv"
+he "hand-eye: $tmp/limit_poses.csv:3: joint 'boom_joint': angle -3 is outside its limits" --rig "$rig" --poses "$tmp/limit_poses.csv" --board "$tmp/board.yaml" -o "$tmp/he.yaml"
+sed '4s/blank640/missing/' "$tmp/poses.csv" > "$tmp/missing_poses.csv"
+he "hand-eye: $tmp/missing_poses.csv:4: cannot read the image '$tmp/missing.ppm'" \
+  --rig "$rig" --poses "$tmp/missing_poses.csv" --board "$tmp/board.yaml" -o "$tmp/he.yaml"
+sed '2s/blank640/blank/' "$tmp/poses.csv" > "$tmp/size_poses.csv"
+he "hand-eye: $tmp/size_poses.csv:2: the image '$tmp/blank.ppm' is 512x512, the sensor's intrinsics 640x480" \
+  --rig "$rig" --poses "$tmp/size_poses.csv" --board "$tmp/board.yaml" -o "$tmp/he.yaml"
+he "hand-eye: no DICT_4X4_50 marker of the board found in any of the 3 images" \
+  --rig "$rig" --poses "$tmp/poses.csv" --board "$tmp/board.yaml" -o "$tmp/he.yaml"
+if [ -e "$tmp/he.yaml" ]; then echo "FAIL: a failed hand-eye run wrote its output"; failures=$((failures + 1)); fi
 
 if [ "$failures" -eq 0 ]; then echo "calib CLI: all checks passed"; else exit 1; fi
