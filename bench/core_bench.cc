@@ -14,6 +14,7 @@
 
 #include "scene/image_io.h"
 #include "scene/renderer.h"
+#include "scene/rgbd_updater.h"
 #include "sim/sim_rig.h"
 #include "sim/simulator.h"
 
@@ -29,6 +30,10 @@ struct World {
   std::shared_ptr<const scene::FrameState> frame;
   std::vector<Eigen::Vector3f> hull_triangles;  // posed moving hulls, for the brute force
   std::vector<scene::BoundingSphere> spheres;
+  // The same instant with the arm sensor's depth mesh.
+  std::unique_ptr<scene::DepthMeshUpdater> depth_updater;
+  std::shared_ptr<const scene::DepthMeshFrame> depth;
+  std::shared_ptr<const scene::FrameState> frame_with_depth;
 };
 
 World& GetWorld() {
@@ -54,6 +59,14 @@ World& GetWorld() {
       for (std::uint32_t i : hull.indices) w->hull_triangles.push_back(upper_from_link * hull.positions[i]);
     }
     w->spheres = scene::PosedOccluderSpheres(w->renderer->machine_scenes(), w->frame->upper_from_links);
+    if (w->rig.rgbd) {
+      auto rgbd = w->sim->RenderRgbd(*w->rig.rgbd, w->angles, sim::DepthNoiseModel{}, 1'000'000);
+      w->depth_updater = std::move(*scene::DepthMeshUpdater::Create(w->device, w->renderer->machine(), *w->rig.rgbd));
+      if (rgbd.ok() && w->depth_updater->Update(*rgbd, w->angles, rgbd->capture_us).ok()) {
+        w->depth = w->depth_updater->Current(rgbd->capture_us);
+        w->frame_with_depth = *w->renderer->PrepareFrame(w->angles, w->frame->images, 0xFF, w->depth);
+      }
+    }
     return w;
   }();
   return *world;
@@ -140,6 +153,58 @@ void BM_RenderMovingView1280x720(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_RenderMovingView1280x720)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// The depth mesh drawn into one 1280 x 720 view (rasterised, then shaded per covered pixel):
+// what every viewer pays per frame on top of the dome while the rig has an RGB-D sensor.
+// front_high:1 looks down at the dig site, where the mesh covers much of the view.
+void BM_DepthLayers1280x720(benchmark::State& state) {
+  World& w = GetWorld();
+  if (!w.depth) {
+    state.SkipWithError("the rig has no RGB-D sensor");
+    return;
+  }
+  auto view = scene::ViewPreset(state.range(0) ? "front-high" : "rear", 1280, 720);
+  scene::DepthLayerImage image;
+  scene::DepthLayerStyle style;
+  style.layers = state.range(1) ? scene::kDepthSurface : scene::kDefaultDepthLayers;
+  size_t covered = 0;
+  // Every iteration a new placement (1 mm apart), as for a new depth frame: the image would
+  // otherwise keep what it drew for the same mesh and view.
+  int i = 0;
+  for (auto _ : state) {
+    const Eigen::Isometry3f upper_from_mesh =
+        Eigen::Translation3f(0.001f * (++i & 1), 0.0f, 0.0f) * w.frame_with_depth->upper_from_depth_mesh;
+    image.Draw(*w.depth, upper_from_mesh, *view, view->parent_from_view, style,
+               scene::DepthLayerImage::Method::kRaster);
+    benchmark::DoNotOptimize(image.rgba(0));
+  }
+  for (size_t p = 0; p < static_cast<size_t>(view->width) * view->height; ++p) covered += (image.rgba(p) >> 24) != 0;
+  state.counters["covered_percent"] = 100.0 * covered / (static_cast<double>(view->width) * view->height);
+}
+BENCHMARK(BM_DepthLayers1280x720)
+    ->ArgsProduct({{0, 1}, {0, 1}})
+    ->ArgNames({"front_high", "surface_only"})
+    ->Unit(benchmark::kMillisecond)
+    ->MinTime(2.0);
+
+// A held view with the depth mesh, between two depth frames: the cached dome with the mesh
+// image it drew for the last one.
+void BM_RenderCachedWithDepth1280x720(benchmark::State& state) {
+  World& w = GetWorld();
+  if (!w.frame_with_depth) {
+    state.SkipWithError("the rig has no RGB-D sensor");
+    return;
+  }
+  auto view = scene::ViewPreset(state.range(0) ? "front-high" : "rear", 1280, 720);
+  cv::Mat rgb;
+  scene::ViewCache cache;
+  for (int i = 0; i < 2; ++i) w.renderer->Render(*w.frame_with_depth, *view, {}, &rgb, &cache);
+  for (auto _ : state) {
+    w.renderer->Render(*w.frame_with_depth, *view, {}, &rgb, &cache);
+    benchmark::DoNotOptimize(rgb.data);
+  }
+}
+BENCHMARK(BM_RenderCachedWithDepth1280x720)->Arg(0)->Arg(1)->ArgName("front_high")->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
 void BM_JpegEncode1280x720(benchmark::State& state) {
   World& w = GetWorld();

@@ -93,9 +93,29 @@ void DrawHeightLegend(float range_m, cv::Mat* rgb) {
   cv::putText(*rgb, "height", {x0, y0 - 6}, cv::FONT_HERSHEY_SIMPLEX, font, white, 1, cv::LINE_AA);
 }
 
+bool DepthLayerImage::Key::Same(const Key& o) const {
+  return frame == o.frame && capture_us == o.capture_us && upper_from_mesh == o.upper_from_mesh &&
+         upper_from_view == o.upper_from_view && view.projection == o.view.projection && view.width == o.view.width &&
+         view.height == o.view.height && view.horizontal_fov_deg == o.view.horizontal_fov_deg &&
+         view.metres_per_pixel == o.view.metres_per_pixel && style.layers == o.style.layers &&
+         style.height_range_m == o.style.height_range_m && style.wire_every == o.style.wire_every &&
+         style.wire_width_px == o.style.wire_width_px && style.point_every == o.style.point_every &&
+         style.point_radius_px == o.style.point_radius_px && method == o.method;
+}
+
 void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f& upper_from_mesh,
                            const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view,
                            const DepthLayerStyle& style, Method method) {
+  Key key;
+  key.frame = &depth;
+  key.capture_us = depth.mesh.capture_us;
+  key.upper_from_mesh = upper_from_mesh.matrix();
+  key.upper_from_view = upper_from_view.matrix();
+  key.view = view;
+  key.style = style;
+  key.method = method;
+  if (key.Same(key_)) return;
+  key_ = key;
   width_ = view.width;
   height_ = view.height;
   const size_t pixels = static_cast<size_t>(width_) * height_;
@@ -122,15 +142,17 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   tbb::parallel_for(tbb::blocked_range<int>(0, height_, 8), [&](const tbb::blocked_range<int>& rows) {
     bool local_any = false;
     for (int y = rows.begin(); y != rows.end(); ++y) {
+      const std::uint32_t* raster_row = method == Method::kRaster ? &raster_.triangles()[static_cast<size_t>(y) * width_] : nullptr;
       for (int x = 0; x < width_; ++x) {
+        // Most pixels of a view do not see the mesh: look the triangle up before any ray.
+        if (raster_row && raster_row[x] == DomeRaster::kNoTriangle) continue;
         Eigen::Vector3f o, d;
         rays.Ray(x, y, &o, &d);
         const Eigen::Vector3f om = mesh_from_upper * o, dm = mesh_rot * d;
         std::uint32_t k[3];
-        if (method == Method::kRaster) {
-          const std::uint32_t tri = raster_.TriangleAt(x, y);
-          if (tri == DomeRaster::kNoTriangle) continue;
-          for (int i = 0; i < 3; ++i) k[i] = mesh.indices[3 * static_cast<size_t>(tri) + i];
+        if (raster_row) {
+          const size_t tri = raster_row[x];
+          for (int i = 0; i < 3; ++i) k[i] = mesh.indices[3 * tri + i];
         } else {
           RTCRayHit rh;
           rh.ray.org_x = om.x(); rh.ray.org_y = om.y(); rh.ray.org_z = om.z();

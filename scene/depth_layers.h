@@ -71,7 +71,9 @@ class DepthLayerImage {
   enum class Method { kRaster, kTrace };
 
   // Draws `depth` (its mesh placed in the current upper frame by `upper_from_mesh`) as seen by
-  // `view` at `upper_from_view`, with the layers of `style`.
+  // `view` at `upper_from_view`, with the layers of `style`. The same mesh (frame and capture
+  // time), placement, view and style as the last call draws nothing again: the RGB-D sensor
+  // sends fewer frames than the cameras, and a still viewer keeps its picture of the mesh.
   void Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f& upper_from_mesh, const VirtualCamera& view,
             const Eigen::Isometry3d& upper_from_view, const DepthLayerStyle& style, Method method);
 
@@ -88,6 +90,18 @@ class DepthLayerImage {
   float distance(size_t pixel) const { return distance_[pixel]; }
 
  private:
+  // What the buffers hold now, to tell whether a call would draw the same again.
+  struct Key {
+    const DepthMeshFrame* frame = nullptr;
+    std::int64_t capture_us = 0;
+    Eigen::Matrix4f upper_from_mesh = Eigen::Matrix4f::Zero();
+    Eigen::Matrix4d upper_from_view = Eigen::Matrix4d::Zero();
+    VirtualCamera view;
+    DepthLayerStyle style;
+    Method method = Method::kRaster;
+    bool Same(const Key& o) const;
+  };
+  Key key_;
   int width_ = 0, height_ = 0;
   bool drawn_ = false;
   DomeRaster raster_;

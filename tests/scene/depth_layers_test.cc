@@ -277,6 +277,34 @@ TEST(DepthLayers, MeshPlacedByUpperFromMesh) {
   }
 }
 
+TEST(DepthLayers, ANewFrameInTheSameBuffersIsDrawnAgain) {
+  // The updater reuses its pooled frames: the same object with a new capture time is a new
+  // mesh, while the same object, time, view and style is the picture already drawn.
+  Fixture f = FlatMesh(3000);
+  DepthLayerImage image;
+  DepthLayerStyle style;
+  style.layers = kDepthSurface;
+  const size_t centre = static_cast<size_t>(220) * 600 + 300;
+  image.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+             DepthLayerImage::Method::kRaster);
+  EXPECT_NEAR(image.distance(centre), 10.0f, 1e-3);
+  const RgbdSensor sensor;
+  RgbdFrame higher = PlaneFrame(sensor, 2000);
+  higher.capture_us = 2000;
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder->Build(higher, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &f.depth.mesh).ok());
+  ASSERT_TRUE(f.depth.geometry->Update(f.depth.mesh).ok());
+  image.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+             DepthLayerImage::Method::kRaster);
+  EXPECT_NEAR(image.distance(centre), 9.0f, 1e-3);
+  // A different style redraws too: lines cover a fraction of what the surface does.
+  const double surface_px = Measure(image).alpha_px;
+  style.layers = kDepthWireframe;
+  image.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+             DepthLayerImage::Method::kRaster);
+  EXPECT_LT(Measure(image).alpha_px, 0.4 * surface_px);
+}
+
 TEST(DepthLayers, NoLayersDrawsNothing) {
   Fixture f = FlatMesh(3000);
   DepthLayerImage image;
