@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <map>
 #include <memory>
 
 #include <benchmark/benchmark.h>
@@ -141,16 +142,21 @@ scene::VirtualCamera OrbitView(const scene::VirtualCamera& start, int step) {
   return v;
 }
 
-void BM_RenderMovingView1280x720(benchmark::State& state) {
-  World& w = GetWorld();
-  auto start = scene::ViewPreset("rear", 1280, 720);
+// Frames of a viewer circling from `start`, one degree per frame.
+void RunMovingView(benchmark::State& state, const scene::Renderer& renderer, const scene::FrameState& frame,
+                   const scene::VirtualCamera& start) {
   cv::Mat rgb;
   scene::ViewCache cache;
   int step = 0;
   for (auto _ : state) {
-    w.renderer->Render(*w.frame, OrbitView(*start, ++step), {}, &rgb, &cache);
+    renderer.Render(frame, OrbitView(start, ++step), {}, &rgb, &cache);
     benchmark::DoNotOptimize(rgb.data);
   }
+}
+
+void BM_RenderMovingView1280x720(benchmark::State& state) {
+  World& w = GetWorld();
+  RunMovingView(state, *w.renderer, *w.frame, *scene::ViewPreset("rear", 1280, 720));
 }
 BENCHMARK(BM_RenderMovingView1280x720)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
@@ -205,6 +211,61 @@ void BM_RenderCachedWithDepth1280x720(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_RenderCachedWithDepth1280x720)->Arg(0)->Arg(1)->ArgName("front_high")->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// How the cost grows with output pixels: the moving viewer at four sizes (16:9).
+void BM_RenderMovingViewBySize(benchmark::State& state) {
+  World& w = GetWorld();
+  const int width = static_cast<int>(state.range(0)), height = width * 9 / 16;
+  RunMovingView(state, *w.renderer, *w.frame, *scene::ViewPreset("rear", width, height));
+  state.counters["megapixels"] = width * height / 1e6;
+}
+BENCHMARK(BM_RenderMovingViewBySize)->Arg(640)->Arg(1280)->Arg(1920)->Arg(2560)->ArgName("width")
+    ->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// How the cost grows with dome vertices: a renderer per dome size (the camera map is built once
+// per size, a few seconds each), then the occlusion pass on one core and a moving 1280 x 720
+// frame.
+struct DomeWorld {
+  std::unique_ptr<scene::Renderer> renderer;
+  std::shared_ptr<const scene::FrameState> frame;
+};
+DomeWorld& GetDomeWorld(int vertices) {
+  static std::map<int, DomeWorld> worlds;
+  auto it = worlds.find(vertices);
+  if (it != worlds.end()) return it->second;
+  World& w = GetWorld();
+  scene::Rig rig = w.rig;
+  rig.dome.target_vertices = vertices;
+  std::fprintf(stderr, "building a dome of %d vertices and its camera map ...\n", vertices);
+  DomeWorld d;
+  d.renderer = std::move(*scene::Renderer::Create(rig, w.device));
+  d.frame = *d.renderer->PrepareFrame(w.angles, w.frame->images);
+  return worlds.emplace(vertices, std::move(d)).first->second;
+}
+
+void BM_OcclusionPassByDomeVertices(benchmark::State& state) {
+  DomeWorld& d = GetDomeWorld(static_cast<int>(state.range(0)));
+  tbb::global_control one_core(tbb::global_control::max_allowed_parallelism, 1);
+  const auto spheres = scene::PosedOccluderSpheres(d.renderer->machine_scenes(), d.frame->upper_from_links);
+  std::vector<scene::CameraMask> mask;
+  scene::OcclusionStats stats;
+  for (auto _ : state) {
+    stats = scene::RunOcclusionPass(d.renderer->dome_camera_map(), d.frame->occluder_scene.get(), spheres, &mask);
+    benchmark::DoNotOptimize(mask.data());
+  }
+  state.counters["dome_vertices"] = static_cast<double>(d.renderer->dome().num_vertices());
+  state.counters["rays"] = static_cast<double>(stats.rays_cast);
+}
+BENCHMARK(BM_OcclusionPassByDomeVertices)->Arg(25000)->Arg(50000)->Arg(100000)->Arg(200000)->ArgName("target")
+    ->Unit(benchmark::kMillisecond)->MinTime(1.0);
+
+void BM_RenderMovingViewByDomeVertices(benchmark::State& state) {
+  DomeWorld& d = GetDomeWorld(static_cast<int>(state.range(0)));
+  RunMovingView(state, *d.renderer, *d.frame, *scene::ViewPreset("rear", 1280, 720));
+  state.counters["dome_vertices"] = static_cast<double>(d.renderer->dome().num_vertices());
+}
+BENCHMARK(BM_RenderMovingViewByDomeVertices)->Arg(25000)->Arg(50000)->Arg(100000)->Arg(200000)->ArgName("target")
+    ->Unit(benchmark::kMillisecond)->MinTime(1.0);
 
 void BM_JpegEncode1280x720(benchmark::State& state) {
   World& w = GetWorld();
