@@ -1,5 +1,6 @@
 # calib: camera models behind one interface, calibration file I/O and procedures (DLT, camera
-# pose from points, extrinsics from ArUco markers on the ground, hand-eye calibration).
+# pose from points, extrinsics from ArUco markers on the ground, hand-eye calibration, fisheye
+# intrinsics from checkerboards).
 add_library(excaview_calib
   camera_model.cc
   calib_io.cc
@@ -12,6 +13,7 @@ add_library(excaview_calib
   aruco_detect.cc
   ground_markers.cc
   hand_eye.cc
+  intrinsics.cc
 )
 target_include_directories(excaview_calib PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(excaview_calib

@@ -6,6 +6,7 @@ add_library(excaview_sim
   fidelity.cc
   planar_texture.cc
   calib_scene.cc
+  checkerboard_render.cc
 )
 target_include_directories(excaview_sim PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(excaview_sim PRIVATE

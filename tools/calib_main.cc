@@ -1,5 +1,6 @@
 // excaview-calib: the calibration procedures, one subcommand each.
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -9,7 +10,10 @@
 #include <string>
 #include <vector>
 
+#include <unistd.h>
+
 #include "absl/status/status.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
@@ -20,6 +24,7 @@
 #include "calib/ground_markers.h"
 #include "calib/ground_pose.h"
 #include "calib/hand_eye.h"
+#include "calib/intrinsics.h"
 #include "calib/rigid.h"
 #include "scene/image_io.h"
 #include "scene/machine_model.h"
@@ -48,9 +53,9 @@ Subcommands:
                              board's pose in the base frame, from >= 5 arm poses and the
                              sensor's colour images of a fixed ArUco board; writes the rig,
                              prints a JSON report
-
-Not yet available:
-  intrinsics                 fisheye intrinsics from checkerboard images
+  intrinsics --images A.png,B.png,...|FOLDER --board COLSxROWS --square M -o OUT.yaml
+                             fisheye intrinsics (OpenCV fisheye model) from >= 5 checkerboard
+                             images; writes the OpenCV YAML, prints a JSON report
 
 See docs/CALIBRATION.md.
 )";
@@ -143,8 +148,32 @@ Output: the rig file, progress per image and warnings on stderr, and on stdout o
      "dropped": [ids], "skipped": s}, ...], "warnings": [s, ...]}
 )";
 
-// Subcommands the design plans; naming them apart from typos tells the user they are coming.
-constexpr const char* kPlanned[] = {"intrinsics"};
+constexpr char kIntrinsicsUsage[] = R"(excaview-calib intrinsics: a fisheye camera's intrinsics in OpenCV's fisheye
+(Kannala-Brandt) model, from images of a flat checkerboard.
+
+Options:
+  --images A,B,... | FOLDER  the images (comma-separated), or a folder: its .png, .jpg, .jpeg,
+                             .bmp, .ppm, .pgm, .tif and .tiff files in name order
+  --board COLSxROWS          the board's inner corners per row and per column, e.g. 9x6 for a
+                             board of 10 x 7 squares; the two counts must differ
+  --square M                 the side of one square in metres (only scales the board poses)
+  --size WxH                 the camera's resolution: every image must have it
+  -o, --output OUT.yaml      the calibration, as OpenCV FileStorage YAML (camera_matrix,
+                             dist_coeffs, resolution), read by rigs with model: opencv_fisheye
+  --help                     this text
+
+At least 5 images with the whole board found, better 10 to 20, with the board out to the image's
+border in some (corners up to about 85 degrees off the axis; OpenCV's fisheye calibration cannot
+use a board reaching 90 degrees). An image without the board is skipped with a warning; a view
+whose rms exceeds max(1 px, 3 x the median view rms) is rejected and the rest calibrated again.
+
+Output: the YAML file, progress per image on stderr, and on stdout one line of JSON:
+  {"camera_matrix": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "dist_coeffs": [k1, k2, k3, k4],
+   "resolution": [w, h], "rms_px": x, "max_px": x, "views_used": n, "corners": n, "rounds": n,
+   "images": [{"image": s, "used": b, "rms_px": x, "max_px": x, "skipped": s}, ...],
+   "warnings": [s, ...]}
+camera_matrix is in OpenCV's pixel convention (the first pixel's centre at 0), as in the file.
+)";
 
 // A subcommand's options; nullopt after printing its usage for --help / -h.
 absl::StatusOr<std::optional<CliArgs>> ParseSubcommand(const char* name, int argc, char** argv,
@@ -527,6 +556,187 @@ absl::Status RunHandEye(int argc, char** argv) {
   return absl::OkStatus();
 }
 
+// The images of --images: a comma list, or a folder's image files in name order.
+absl::StatusOr<std::vector<std::filesystem::path>> IntrinsicsImages(const std::string& option) {
+  std::error_code error;
+  if (std::filesystem::is_directory(option, error)) {
+    static const std::set<std::string> kExtensions = {".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff"};
+    std::vector<std::filesystem::path> files;
+    for (const auto& entry : std::filesystem::directory_iterator(option, error)) {
+      std::string ext = entry.path().extension().string();
+      std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+      if (entry.is_regular_file(error) && kExtensions.count(ext)) files.push_back(entry.path());
+    }
+    if (error) return absl::NotFoundError(absl::StrCat("intrinsics: cannot list the folder '", option, "'"));
+    if (files.empty()) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "intrinsics: the folder '", option, "' holds no images (.png, .jpg, .jpeg, .bmp, .ppm, .pgm, .tif, .tiff)"));
+    }
+    std::sort(files.begin(), files.end());
+    return files;
+  }
+  std::vector<std::filesystem::path> files;
+  for (const std::string& part : std::vector<std::string>(absl::StrSplit(option, ','))) {
+    if (part.empty()) return absl::InvalidArgumentError(absl::StrCat("intrinsics: --images: an empty name in '", option, "'"));
+    files.emplace_back(part);
+  }
+  return files;
+}
+
+absl::Status RunIntrinsics(int argc, char** argv) {
+  auto parsed = ParseSubcommand("intrinsics", argc, argv, {"images", "board", "square", "size", "o", "output"},
+                                kIntrinsicsUsage);
+  if (!parsed.ok()) return parsed.status();
+  if (!parsed->has_value()) return absl::OkStatus();
+  const CliArgs& args = **parsed;
+  const std::string images_option = args.Get("images");
+  const std::string output = args.Get("output", args.Get("o"));
+  if (images_option.empty()) return absl::InvalidArgumentError("intrinsics: --images A,B,...|FOLDER is required");
+  if (!args.Has("board")) return absl::InvalidArgumentError("intrinsics: --board COLSxROWS is required");
+  if (!args.Has("square")) return absl::InvalidArgumentError("intrinsics: --square M is required");
+  if (output.empty()) return absl::InvalidArgumentError("intrinsics: -o OUT.yaml is required");
+  auto board_size = args.GetSize("board", 0, 0);
+  if (!board_size.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("intrinsics: --board: expected the inner corners as COLSxROWS such as 9x6, got '", args.Get("board"), "'"));
+  }
+  auto square = args.GetDouble("square", 0.0);
+  if (!square.ok()) return absl::InvalidArgumentError(absl::StrCat("intrinsics: ", square.status().message()));
+  const calib::CheckerboardSpec board{board_size->first, board_size->second, *square};
+  if (auto s = calib::ValidateCheckerboard(board); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("intrinsics: --board ", args.Get("board"), " --square ",
+                                                   args.Get("square"), ": ", s.message()));
+  }
+  std::optional<std::pair<int, int>> want_size;
+  if (args.Has("size")) {
+    auto size = args.GetSize("size", 0, 0);
+    if (!size.ok()) return absl::InvalidArgumentError(absl::StrCat("intrinsics: ", size.status().message()));
+    if (size->first <= 0 || size->second <= 0) {
+      return absl::InvalidArgumentError(absl::StrCat("intrinsics: --size must be positive, got '", args.Get("size"), "'"));
+    }
+    want_size = *size;
+  }
+  // The output's place is checked before the work, so a typo does not cost a calibration.
+  {
+    std::error_code error;
+    const std::filesystem::path out_path(output);
+    const std::filesystem::path folder = out_path.has_parent_path() ? out_path.parent_path() : ".";
+    if (std::filesystem::is_directory(out_path, error)) {
+      return absl::InvalidArgumentError(absl::StrCat("intrinsics: cannot write '", output, "': it is a folder"));
+    }
+    if (!std::filesystem::is_directory(folder, error)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("intrinsics: cannot write '", output, "': the folder '", folder.string(), "' does not exist"));
+    }
+    if (access(folder.c_str(), W_OK) != 0 ||
+        (std::filesystem::exists(out_path, error) && access(out_path.c_str(), W_OK) != 0)) {
+      return absl::InvalidArgumentError(absl::StrCat("intrinsics: cannot write '", output, "': permission denied"));
+    }
+  }
+  auto files = IntrinsicsImages(images_option);
+  if (!files.ok()) return files.status();
+
+  // One image at a time (a few megabytes each); the size check and the detection as it is read.
+  std::vector<calib::IntrinsicsView> views;
+  std::vector<std::string> unreadable;
+  std::string first_image;
+  int width = 0, height = 0;
+  for (const std::filesystem::path& file : *files) {
+    const std::string name = file.string();
+    auto image = scene::ReadImage(file);
+    if (!image.ok()) {
+      if (absl::IsNotFound(image.status())) {
+        return absl::NotFoundError(absl::StrCat("intrinsics: cannot read the image '", name, "'"));
+      }
+      std::fprintf(stderr, "excaview-calib intrinsics: warning: %s: not a readable image, skipped\n", name.c_str());
+      unreadable.push_back(name);
+      continue;
+    }
+    if (want_size && (image->cols != want_size->first || image->rows != want_size->second)) {
+      return absl::InvalidArgumentError(absl::StrCat("intrinsics: ", name, ": the image is ", image->cols, "x",
+                                                     image->rows, ", --size says ", want_size->first, "x",
+                                                     want_size->second));
+    }
+    if (first_image.empty()) {
+      first_image = name;
+      width = image->cols;
+      height = image->rows;
+    } else if (image->cols != width || image->rows != height) {
+      return absl::InvalidArgumentError(absl::StrCat("intrinsics: ", name, ": the image is ", image->cols, "x",
+                                                     image->rows, ", the first image (", first_image, ") ", width, "x",
+                                                     height, ": all images must come from one camera at one resolution"));
+    }
+    auto corners = calib::DetectCheckerboard(*image, board);
+    if (!corners.ok()) return absl::InvalidArgumentError(absl::StrCat("intrinsics: ", name, ": ", corners.status().message()));
+    if (corners->empty()) {
+      std::fprintf(stderr, "excaview-calib intrinsics: warning: %s: no %dx%d checkerboard found, skipped\n", name.c_str(),
+                   board.inner_cols, board.inner_rows);
+    } else {
+      std::fprintf(stderr, "excaview-calib intrinsics: %s: %zu corners\n", name.c_str(), corners->size());
+    }
+    views.push_back({name, *std::move(corners)});
+  }
+  if (views.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat("intrinsics: none of the ", files->size(),
+                                                   " images is readable (", absl::StrJoin(unreadable, ", "), ")"));
+  }
+  auto result = calib::CalibrateFisheyeIntrinsics(board, width, height, views);
+  if (!result.ok()) return absl::Status(result.status().code(), absl::StrCat("intrinsics: ", result.status().message()));
+  for (const calib::IntrinsicsViewResult& v : result->views) {
+    if (v.used) {
+      std::fprintf(stderr, "excaview-calib intrinsics: %s: rms %.3f px, max %.3f px\n", v.name.c_str(), v.rms_px, v.max_px);
+    } else if (v.rejected_in_round > 0) {
+      std::fprintf(stderr, "excaview-calib intrinsics: %s: rejected, %s\n", v.name.c_str(), v.skipped.c_str());
+    }
+  }
+  for (const std::string& w : result->warnings) {
+    // Skipped and rejected views have had their line above.
+    if (absl::EndsWith(w, ", skipped") || absl::EndsWith(w, ", rejected")) continue;
+    std::fprintf(stderr, "excaview-calib intrinsics: warning: %s\n", w.c_str());
+  }
+  const calib::KannalaBrandtModel& m = result->model;
+  std::fprintf(stderr,
+               "excaview-calib intrinsics: %d of %zu views, %d corners, rms %.3f px, max %.3f px (%d calibrations); "
+               "fx %.3f, fy %.3f, cx %.3f, cy %.3f\n",
+               result->views_used, files->size(), result->corners, result->rms_px, result->max_px, result->rounds, m.fx,
+               m.fy, m.cx - 0.5, m.cy - 0.5);
+
+  // OpenCV's pixel convention, as in the file; %.17g reads back to the same doubles.
+  std::string json = absl::StrFormat(
+      "{\"camera_matrix\": [[%.17g, 0, %.17g], [0, %.17g, %.17g], [0, 0, 1]], \"dist_coeffs\": [%.17g, %.17g, %.17g, "
+      "%.17g], \"resolution\": [%d, %d], \"rms_px\": %.6g, \"max_px\": %.6g, \"views_used\": %d, \"corners\": %d, "
+      "\"rounds\": %d, \"images\": [",
+      m.fx, m.cx - 0.5, m.fy, m.cy - 0.5, m.k[0], m.k[1], m.k[2], m.k[3], m.width, m.height, result->rms_px,
+      result->max_px, result->views_used, result->corners, result->rounds);
+  size_t next_view = 0;
+  bool first = true;
+  for (const std::filesystem::path& file : *files) {
+    absl::StrAppend(&json, first ? "" : ", ", "{\"image\": ", JsonString(file.string()));
+    first = false;
+    if (next_view < result->views.size() && result->views[next_view].name == file.string()) {
+      const calib::IntrinsicsViewResult& v = result->views[next_view++];
+      absl::StrAppend(&json, ", \"used\": ", v.used ? "true" : "false");
+      if (v.used || v.rejected_in_round > 0) {
+        absl::StrAppend(&json, absl::StrFormat(", \"rms_px\": %.6g, \"max_px\": %.6g", v.rms_px, v.max_px));
+      }
+      if (!v.used) absl::StrAppend(&json, ", \"skipped\": ", JsonString(v.skipped));
+    } else {
+      absl::StrAppend(&json, ", \"used\": false, \"skipped\": \"not a readable image\"");
+    }
+    json += "}";
+  }
+  json += "], \"warnings\": [";
+  std::vector<std::string> warnings;
+  for (const std::string& name : unreadable) warnings.push_back(absl::StrCat(name, ": not a readable image, skipped"));
+  warnings.insert(warnings.end(), result->warnings.begin(), result->warnings.end());
+  for (size_t i = 0; i < warnings.size(); ++i) absl::StrAppend(&json, i ? ", " : "", JsonString(warnings[i]));
+  json += "]}\n";
+
+  if (auto s = calib::WriteOpenCvFisheyeYaml(m, output); !s.ok()) return s;
+  std::cout << json;
+  return absl::OkStatus();
+}
+
 absl::Status Run(int argc, char** argv) {
   if (argc < 2) return absl::InvalidArgumentError("missing subcommand (see --help)");
   const std::string command = argv[1];
@@ -539,12 +749,7 @@ absl::Status Run(int argc, char** argv) {
   if (command == "ground-pose") return RunGroundPose(argc - 1, argv + 1);
   if (command == "extrinsics") return RunExtrinsics(argc - 1, argv + 1);
   if (command == "hand-eye") return RunHandEye(argc - 1, argv + 1);
-  for (const char* planned : kPlanned) {
-    if (command == planned) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "subcommand '", command, "' is not available yet; only 'dlt', 'ground-pose', 'extrinsics' and 'hand-eye' are (see --help)"));
-    }
-  }
+  if (command == "intrinsics") return RunIntrinsics(argc - 1, argv + 1);
   return absl::InvalidArgumentError(
       absl::StrCat("unknown subcommand '", command, "' (see --help)"));
 }

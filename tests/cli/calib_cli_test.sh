@@ -42,7 +42,6 @@ if ! "$calib" --help | grep -q "^  dlt "; then
   echo "FAIL: --help does not list dlt"; failures=$((failures + 1))
 fi
 expect_error "missing subcommand"
-expect_error "'intrinsics' is not available yet" intrinsics
 expect_error "unknown subcommand 'dtl'" dtl --pairs "$good"
 expect_error "--pairs FILE.csv is required" dlt
 expect_error "unknown option '--pair'" dlt --pair "$good"
@@ -185,5 +184,42 @@ he "hand-eye: $tmp/size_poses.csv:2: the image '$tmp/blank.ppm' is 512x512, the 
 he "hand-eye: no DICT_4X4_50 marker of the board found in any of the 3 images" \
   --rig "$rig" --poses "$tmp/poses.csv" --board "$tmp/board.yaml" -o "$tmp/he.yaml"
 if [ -e "$tmp/he.yaml" ]; then echo "FAIL: a failed hand-eye run wrote its output"; failures=$((failures + 1)); fi
+
+# intrinsics: bad input is an error naming the option, folder or image (the ground-truth run, with
+# the program end to end on rendered checkerboards, is tests/sim/intrinsics_test.cc).
+if ! "$calib" --help | grep -q "^  intrinsics "; then
+  echo "FAIL: --help does not list intrinsics"; failures=$((failures + 1))
+fi
+mkdir -p "$tmp/boards" "$tmp/empty"
+for i in 1 2 3 4 5 6; do cp "$tmp/blank.ppm" "$tmp/boards/b$i.ppm"; done
+intr() { expect_error "$1" intrinsics "${@:2}"; }
+intr "intrinsics: --images A,B,...|FOLDER is required" --board 9x6 --square 0.06 -o "$tmp/lens.yaml"
+intr "intrinsics: --board COLSxROWS is required" --images "$tmp/boards" --square 0.06 -o "$tmp/lens.yaml"
+intr "intrinsics: --square M is required" --images "$tmp/boards" --board 9x6 -o "$tmp/lens.yaml"
+intr "intrinsics: -o OUT.yaml is required" --images "$tmp/boards" --board 9x6 --square 0.06
+intr "intrinsics: --board: expected the inner corners as COLSxROWS such as 9x6, got '9by6'" \
+  --images "$tmp/boards" --board 9by6 --square 0.06 -o "$tmp/lens.yaml"
+intr "intrinsics: --board 7x7 --square 0.06: a square checkerboard (7x7 inner corners) can be found turned by 90 degrees" \
+  --images "$tmp/boards" --board 7x7 --square 0.06 -o "$tmp/lens.yaml"
+intr "intrinsics: --board 9x6 --square -1: the square side must be a positive number of metres" \
+  --images "$tmp/boards" --board 9x6 --square -1 -o "$tmp/lens.yaml"
+intr "intrinsics: cannot write '$tmp/nofolder/lens.yaml': the folder '$tmp/nofolder' does not exist" \
+  --images "$tmp/boards" --board 9x6 --square 0.06 -o "$tmp/nofolder/lens.yaml"
+intr "intrinsics: cannot write '$tmp/empty': it is a folder" --images "$tmp/boards" --board 9x6 --square 0.06 -o "$tmp/empty"
+intr "intrinsics: the folder '$tmp/empty' holds no images" --images "$tmp/empty" --board 9x6 --square 0.06 -o "$tmp/lens.yaml"
+intr "intrinsics: cannot read the image '$tmp/none.png'" \
+  --images "$tmp/blank.ppm,$tmp/none.png" --board 9x6 --square 0.06 -o "$tmp/lens.yaml"
+intr "intrinsics: none of the 1 images is readable ($tmp/text.png)" --images "$tmp/text.png" --board 9x6 --square 0.06 -o "$tmp/lens.yaml"
+intr "intrinsics: $tmp/blank640.ppm: the image is 640x480, the first image ($tmp/blank.ppm) 512x512" \
+  --images "$tmp/blank.ppm,$tmp/blank640.ppm" --board 9x6 --square 0.06 -o "$tmp/lens.yaml"
+intr "intrinsics: $tmp/blank.ppm: the image is 512x512, --size says 1024x1024" \
+  --images "$tmp/blank.ppm" --board 9x6 --square 0.06 --size 1024x1024 -o "$tmp/lens.yaml"
+intr "intrinsics: only 0 of the 6 views are usable, at least 5 are needed ($tmp/boards/b1.ppm: no 9x6 checkerboard found;" \
+  --images "$tmp/boards" --board 9x6 --square 0.06 -o "$tmp/lens.yaml"
+out="$("$calib" intrinsics --images "$tmp/boards" --board 9x6 --square 0.06 -o "$tmp/lens.yaml" 2>&1)"
+if ! grep -qF "excaview-calib intrinsics: warning: $tmp/boards/b6.ppm: no 9x6 checkerboard found, skipped" <<<"$out"; then
+  echo "FAIL: intrinsics does not warn about an image without the board: $out"; failures=$((failures + 1))
+fi
+if [ -e "$tmp/lens.yaml" ]; then echo "FAIL: a failed intrinsics run wrote its output"; failures=$((failures + 1)); fi
 
 if [ "$failures" -eq 0 ]; then echo "calib CLI: all checks passed"; else exit 1; fi
