@@ -31,9 +31,9 @@ add_test(NAME RenderCli.BadInputIsAClearError
                  $<TARGET_FILE:excaview-render> $<TARGET_FILE:excaview-sim> ${EXCAVIEW_ASSETS_DIR})
 set_tests_properties(RenderCli.BadInputIsAClearError PROPERTIES LABELS cli TIMEOUT 300)
 
-add_test(NAME CalibCli.DltAndBadInput
+add_test(NAME CalibCli.SubcommandsAndBadInput
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/calib_cli_test.sh $<TARGET_FILE:excaview-calib>)
-set_tests_properties(CalibCli.DltAndBadInput PROPERTIES LABELS cli TIMEOUT 180)
+set_tests_properties(CalibCli.SubcommandsAndBadInput PROPERTIES LABELS cli TIMEOUT 180)
 
 add_test(NAME SimCli.RecordBadInputAndSmallRecording
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/sim_record_cli_test.sh
