@@ -1,5 +1,8 @@
-// Benchmarks of the per-frame core: the occlusion pass (against the seed's brute-force test as
-// a baseline) and one proposed frame (against TurboJPEG-encoding the same frame).
+// Benchmarks of the per-frame core, stage by stage: JPEG decode, the occlusion pass (against
+// the seed's brute-force test as a baseline), the frame's scene update (PrepareFrame), one
+// proposed frame (against TurboJPEG-encoding the same frame), the depth mesh in a view, and
+// how a frame's cost grows with output pixels and dome vertices. The depth mesh itself is in
+// depth_mesh_bench.cc.
 //
 // The fixture simulates the 2048 x 2048 rig once (a few seconds) and keeps it for every
 // benchmark. Ratios are printed from measurements taken side by side in this one run.
@@ -281,6 +284,26 @@ void BM_JpegEncode1280x720(benchmark::State& state) {
   state.counters["bytes"] = static_cast<double>(bytes.size());
 }
 BENCHMARK(BM_JpegEncode1280x720)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// Decoding one camera's JPEG (2048 x 2048, quality 92 as the simulated machine sends it) at
+// full size and at 1/2 and 1/4 (the daemon's decode_scale): the pipeline decodes four per
+// sensor state, one per core.
+void BM_JpegDecode2048(benchmark::State& state) {
+  World& w = GetWorld();
+  scene::JpegCodec codec;
+  std::vector<std::uint8_t> jpeg;
+  if (!codec.Encode(w.frame->images[0], 92, &jpeg).ok()) {
+    state.SkipWithError("encode failed");
+    return;
+  }
+  const int scale = static_cast<int>(state.range(0));
+  for (auto _ : state) {
+    auto rgb = codec.Decode(jpeg.data(), jpeg.size(), scale);
+    benchmark::DoNotOptimize(rgb);
+  }
+  state.counters["jpeg_bytes"] = static_cast<double>(jpeg.size());
+}
+BENCHMARK(BM_JpegDecode2048)->Arg(1)->Arg(2)->Arg(4)->ArgName("scale")->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
 // The ratios the targets are stated in, from back-to-back timings in this process.
 void PrintRatios() {
