@@ -212,6 +212,7 @@ void BM_RenderCachedWithDepth1280x720(benchmark::State& state) {
     w.renderer->Render(*w.frame_with_depth, *view, {}, &rgb, &cache);
     benchmark::DoNotOptimize(rgb.data);
   }
+  state.counters["cache_MB"] = cache.Bytes() / 1e6;
 }
 BENCHMARK(BM_RenderCachedWithDepth1280x720)->Arg(0)->Arg(1)->ArgName("front_high")->Unit(benchmark::kMillisecond)->MinTime(2.0);
 

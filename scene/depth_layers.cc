@@ -129,8 +129,12 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   const PixelRays rays(view, upper_from_view);
   const Eigen::Isometry3f mesh_from_upper = upper_from_mesh.inverse();
   const Eigen::Matrix3f mesh_rot = mesh_from_upper.linear();
+  // Scratch of this thread (see Bytes()), only read inside this call. The workers below reach it
+  // through this reference: naming the thread_local in their lambda would give each its own.
+  thread_local DomeRaster scratch;
+  DomeRaster& raster = scratch;
   if (method == Method::kRaster) {
-    raster_.Draw(mesh.positions_in_upper, mesh.indices, view, upper_from_view.inverse().cast<float>() * upper_from_mesh);
+    raster.Draw(mesh.positions_in_upper, mesh.indices, view, upper_from_view.inverse().cast<float>() * upper_from_mesh);
   }
   const bool need_grid = (layers & (kDepthWireframe | kDepthPoints)) != 0;
   const float wire_half = 0.5f * style.wire_width_px;
@@ -142,7 +146,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   tbb::parallel_for(tbb::blocked_range<int>(0, height_, 8), [&](const tbb::blocked_range<int>& rows) {
     bool local_any = false;
     for (int y = rows.begin(); y != rows.end(); ++y) {
-      const std::uint32_t* raster_row = method == Method::kRaster ? &raster_.triangles()[static_cast<size_t>(y) * width_] : nullptr;
+      const std::uint32_t* raster_row = method == Method::kRaster ? &raster.triangles()[static_cast<size_t>(y) * width_] : nullptr;
       for (int x = 0; x < width_; ++x) {
         // Most pixels of a view do not see the mesh: look the triangle up before any ray.
         if (raster_row && raster_row[x] == DomeRaster::kNoTriangle) continue;

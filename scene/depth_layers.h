@@ -88,6 +88,10 @@ class DepthLayerImage {
   // Distance along the pixel's ray (PixelRays, metres) to the mesh where the coverage is not
   // 0, +infinity elsewhere.
   float distance(size_t pixel) const { return distance_[pixel]; }
+  // Memory it holds, bytes: its picture. The raster it draws with is scratch of the drawing
+  // thread, shared by every view that thread draws (a daemon has as many as render threads,
+  // not one per viewer).
+  size_t Bytes() const { return rgba_.capacity() * sizeof(std::uint32_t) + distance_.capacity() * sizeof(float); }
 
  private:
   // What the buffers hold now, to tell whether a call would draw the same again.
@@ -104,7 +108,6 @@ class DepthLayerImage {
   Key key_;
   int width_ = 0, height_ = 0;
   bool drawn_ = false;
-  DomeRaster raster_;
   std::vector<std::uint32_t> rgba_;
   std::vector<float> distance_;
 };

@@ -116,7 +116,7 @@ void DomeRaster::AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, 
 void DomeRaster::ScanBand(int band) {
   const int row0 = band * kBandRows, row1 = std::min(height_, row0 + kBandRows) - 1;
   for (std::uint32_t k = band_start_[band]; k < band_start_[band + 1]; ++k) {
-    const Setup& s = setups_[band_items_[k]];
+    const Setup& s = *band_items_[k];
     const int y0 = std::max(s.y0, row0), y1 = std::min(s.y1, row1);
     // Edge i runs from corner i to corner i + 1; inside is E > 0, and on the edge itself the
     // top-left rule (E == 0 counts for edges going down, or left along a row) hands each
@@ -151,6 +151,15 @@ void DomeRaster::ScanBand(int band) {
       for (int i = 0; i < 3; ++i) e_row[i] += step_y[i];
     }
   }
+}
+
+size_t DomeRaster::Bytes() const {
+  size_t chunks = 0;
+  for (const std::vector<Setup>& c : chunk_setups_) chunks += c.capacity() * sizeof(Setup);
+  return view_positions_.capacity() * sizeof(Eigen::Vector3f) + chunks +
+         band_items_.capacity() * sizeof(const Setup*) +
+         (band_start_.capacity() + band_cursor_.capacity() + triangle_.capacity()) * sizeof(std::uint32_t) +
+         nearness_.capacity() * sizeof(float);
 }
 
 void DomeRaster::Draw(const DomeMesh& dome, const VirtualCamera& view, const Eigen::Isometry3f& view_from_upper) {
@@ -211,21 +220,24 @@ void DomeRaster::Draw(const std::vector<Eigen::Vector3f>& positions, const std::
       }
     }
   });
-  setups_.clear();
-  for (const std::vector<Setup>& c : chunk_setups_) setups_.insert(setups_.end(), c.begin(), c.end());
+  // Bands list their triangles by pointer into the chunks, in chunk order (the order a tie in
+  // the depth test resolves by): no merged copy of the setups.
   const int bands = (height_ + kBandRows - 1) / kBandRows;
   band_start_.assign(static_cast<size_t>(bands) + 1, 0);
-  for (const Setup& s : setups_) {
-    for (int b = s.y0 / kBandRows; b <= s.y1 / kBandRows; ++b) ++band_start_[b + 1];
+  for (const std::vector<Setup>& c : chunk_setups_) {
+    for (const Setup& s : c) {
+      for (int b = s.y0 / kBandRows; b <= s.y1 / kBandRows; ++b) ++band_start_[b + 1];
+    }
   }
   for (int b = 0; b < bands; ++b) band_start_[b + 1] += band_start_[b];
   band_items_.resize(band_start_[bands]);
   {
     std::vector<std::uint32_t>& cursor = band_cursor_;
     cursor.assign(band_start_.begin(), band_start_.end() - 1);
-    for (std::uint32_t i = 0; i < setups_.size(); ++i) {
-      const Setup& s = setups_[i];
-      for (int b = s.y0 / kBandRows; b <= s.y1 / kBandRows; ++b) band_items_[cursor[b]++] = i;
+    for (const std::vector<Setup>& c : chunk_setups_) {
+      for (const Setup& s : c) {
+        for (int b = s.y0 / kBandRows; b <= s.y1 / kBandRows; ++b) band_items_[cursor[b]++] = &s;
+      }
     }
   }
   tbb::parallel_for(0, bands, [&](int band) { ScanBand(band); });

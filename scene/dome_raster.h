@@ -38,6 +38,8 @@ class DomeRaster {
   // or kNoTriangle.
   const std::vector<std::uint32_t>& triangles() const { return triangle_; }
   std::uint32_t TriangleAt(int x, int y) const { return triangle_[static_cast<size_t>(y) * width_ + x]; }
+  // Memory held by its buffers (their capacity), bytes.
+  size_t Bytes() const;
 
  private:
   // One triangle (or one piece of a clipped one) ready to scan: vertices in 1/256 px, the
@@ -49,7 +51,7 @@ class DomeRaster {
     std::int32_t x0, x1, y0, y1;      // inclusive pixel bounds, inside the view
   };
   // Adds the triangle with view-space corners `p` (already inside the guard band and in front
-  // of the eye, or clipped so) to setups_.
+  // of the eye, or clipped so) to `out`.
   void AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const;
   // Clips a triangle that crosses the near plane or leaves the guard band and adds its pieces.
   void AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const;
@@ -59,9 +61,9 @@ class DomeRaster {
   bool pinhole_ = true;
   float focal_ = 1.0f, metres_per_pixel_ = 1.0f, cx_ = 0.0f, cy_ = 0.0f;
   std::vector<Eigen::Vector3f> view_positions_;
-  std::vector<std::vector<Setup>> chunk_setups_;  // per chunk of triangles, merged into setups_
-  std::vector<Setup> setups_;
-  std::vector<std::uint32_t> band_start_, band_items_, band_cursor_;  // setups per band of kBandRows rows
+  std::vector<std::vector<Setup>> chunk_setups_;  // per chunk of triangles
+  std::vector<std::uint32_t> band_start_, band_cursor_;  // per band of kBandRows rows: where its items start
+  std::vector<const Setup*> band_items_;                  // the setups each band scans, in chunk order
   std::vector<std::uint32_t> triangle_;
   std::vector<float> nearness_;
   static constexpr int kBandRows = 16;

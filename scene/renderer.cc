@@ -773,7 +773,7 @@ bool ViewCache::Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_f
 
 size_t ViewCache::Bytes() const {
   return dome.size() * sizeof(DomePixel) + body_rgb.size() * sizeof(std::uint32_t) +
-         body_depth.size() * sizeof(float) + tile_moving.size();
+         body_depth.size() * sizeof(float) + tile_moving.size() + raster.Bytes() + depth_layer.Bytes();
 }
 
 void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const {

@@ -87,6 +87,7 @@ struct ViewCache {
   Eigen::Matrix4d last_upper_from_view = Eigen::Matrix4d::Zero();
 
   bool Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_from_v) const;
+  // Everything it holds, scratch buffers included, bytes.
   size_t Bytes() const;
 };
 
