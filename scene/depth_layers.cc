@@ -2,6 +2,10 @@
 
 #include <algorithm>
 #include <atomic>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
+#include <thread>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -45,6 +49,51 @@ inline void Over(const Eigen::Vector3f& colour, float a, Eigen::Vector3f* c, flo
 inline float Coverage(float distance_px, float half_width_px) {
   return std::clamp(half_width_px + 0.5f - distance_px, 0.0f, 1.0f);
 }
+
+// The rasters that draw depth meshes, shared by every view: a daemon calls Draw from one thread
+// per viewer, and a raster of a 1280 x 720 view holds about 15 MB. At most as many draw at once
+// as there are cores (the draw itself is parallel, more would only queue inside TBB), so that
+// many rasters exist, however many viewers there are.
+class RasterLease {
+ public:
+  RasterLease() {
+    Pool& pool = GetPool();
+    std::unique_lock<std::mutex> lock(pool.mu);
+    pool.freed.wait(lock, [&] { return !pool.idle.empty() || pool.created < pool.limit; });
+    if (pool.idle.empty()) {
+      ++pool.created;
+      raster_ = std::make_unique<DomeRaster>();
+    } else {
+      raster_ = std::move(pool.idle.back());
+      pool.idle.pop_back();
+    }
+  }
+  ~RasterLease() {
+    Pool& pool = GetPool();
+    {
+      std::lock_guard<std::mutex> lock(pool.mu);
+      pool.idle.push_back(std::move(raster_));
+    }
+    pool.freed.notify_one();
+  }
+  RasterLease(const RasterLease&) = delete;
+  RasterLease& operator=(const RasterLease&) = delete;
+  DomeRaster& raster() { return *raster_; }
+
+ private:
+  struct Pool {
+    std::mutex mu;
+    std::condition_variable freed;
+    std::vector<std::unique_ptr<DomeRaster>> idle;
+    unsigned created = 0;
+    unsigned limit = std::max(1u, std::thread::hardware_concurrency());
+  };
+  static Pool& GetPool() {
+    static Pool* pool = new Pool();  // never destroyed: leases may end during static destruction
+    return *pool;
+  }
+  std::unique_ptr<DomeRaster> raster_;
+};
 
 }  // namespace
 
@@ -129,10 +178,9 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   const PixelRays rays(view, upper_from_view);
   const Eigen::Isometry3f mesh_from_upper = upper_from_mesh.inverse();
   const Eigen::Matrix3f mesh_rot = mesh_from_upper.linear();
-  // Scratch of this thread (see Bytes()), only read inside this call. The workers below reach it
-  // through this reference: naming the thread_local in their lambda would give each its own.
-  thread_local DomeRaster scratch;
-  DomeRaster& raster = scratch;
+  // Scratch shared by all views (see Bytes()), held only for this call.
+  RasterLease lease;
+  DomeRaster& raster = lease.raster();
   if (method == Method::kRaster) {
     raster.Draw(mesh.positions_in_upper, mesh.indices, view, upper_from_view.inverse().cast<float>() * upper_from_mesh);
   }

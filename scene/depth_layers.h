@@ -88,9 +88,8 @@ class DepthLayerImage {
   // Distance along the pixel's ray (PixelRays, metres) to the mesh where the coverage is not
   // 0, +infinity elsewhere.
   float distance(size_t pixel) const { return distance_[pixel]; }
-  // Memory it holds, bytes: its picture. The raster it draws with is scratch of the drawing
-  // thread, shared by every view that thread draws (a daemon has as many as render threads,
-  // not one per viewer).
+  // Memory it holds, bytes: its picture. The raster it draws with is shared scratch, one per
+  // core for all views, held only while drawing.
   size_t Bytes() const { return rgba_.capacity() * sizeof(std::uint32_t) + distance_.capacity() * sizeof(float); }
 
  private:
