@@ -22,6 +22,7 @@
 #include "scene/image_io.h"
 #include "scene/rgbd_sensor.h"
 #include "scene/rig.h"
+#include "noisy_image.h"
 #include "sim/calib_scene.h"
 #include "sim/sim_rig.h"
 #include "sim/simulator.h"
@@ -36,20 +37,6 @@ double DistanceCm(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) {
   return 100.0 * (a.translation() - b.translation()).norm();
 }
 
-// Gaussian pixel noise (sigma in grey levels) and a JPEG round trip, as a sensor's stream
-// delivers its colour images.
-cv::Mat NoisyJpeg(const cv::Mat& image, double sigma, int quality, unsigned seed) {
-  cv::Mat noise(image.size(), CV_32FC3);
-  cv::theRNG().state = seed;
-  cv::randn(noise, 0.0, sigma);
-  cv::Mat noisy;
-  image.convertTo(noisy, CV_32FC3);
-  noisy += noise;
-  noisy.convertTo(noisy, CV_8UC3);
-  std::vector<std::uint8_t> jpeg;
-  cv::imencode(".jpg", noisy, jpeg, {cv::IMWRITE_JPEG_QUALITY, quality});
-  return cv::imdecode(jpeg, cv::IMREAD_COLOR);
-}
 
 // Boom and arm only, at one swing angle: every relative rotation of the arm link is about the
 // same horizontal axis.

@@ -14,6 +14,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "calib/ground_markers.h"
+#include "noisy_image.h"
 #include "sim/calib_scene.h"
 #include "sim/sim_rig.h"
 #include "sim/simulator.h"
@@ -25,20 +26,6 @@ double AngleDeg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
   return Eigen::AngleAxisd(a.transpose() * b).angle() * 180.0 / M_PI;
 }
 
-// Gaussian pixel noise (sigma in grey levels) and a JPEG round trip at `quality`, as a real
-// camera's stream delivers its images.
-cv::Mat NoisyJpeg(const cv::Mat& image, double sigma, int quality, unsigned seed) {
-  cv::Mat noise(image.size(), CV_32FC3);
-  cv::theRNG().state = seed;
-  cv::randn(noise, 0.0, sigma);
-  cv::Mat noisy;
-  image.convertTo(noisy, CV_32FC3);
-  noisy += noise;
-  noisy.convertTo(noisy, CV_8UC3);
-  std::vector<std::uint8_t> jpeg;
-  cv::imencode(".jpg", noisy, jpeg, {cv::IMWRITE_JPEG_QUALITY, quality});
-  return cv::imdecode(jpeg, cv::IMREAD_COLOR);
-}
 
 class MarkerExtrinsicsTest : public ::testing::Test {
  protected:
