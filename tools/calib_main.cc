@@ -35,6 +35,15 @@
 namespace excaview::tools {
 namespace {
 
+// The solvers take the two sides of the pairs as parallel lists.
+void SplitPairs(const std::vector<calib::PointPair>& pairs, std::vector<Eigen::Vector3d>* world,
+                std::vector<Eigen::Vector2d>* pixels) {
+  for (const calib::PointPair& pair : pairs) {
+    world->push_back(pair.world);
+    pixels->push_back(pair.pixel);
+  }
+}
+
 constexpr char kUsage[] = R"(excaview-calib: calibration procedures.
 
 Usage: excaview-calib SUBCOMMAND [options]   (excaview-calib SUBCOMMAND --help for its options)
@@ -202,10 +211,7 @@ absl::Status RunDlt(int argc, char** argv) {
   if (!pairs.ok()) return pairs.status();
   std::vector<Eigen::Vector3d> world;
   std::vector<Eigen::Vector2d> pixels;
-  for (const calib::PointPair& pair : *pairs) {
-    world.push_back(pair.world);
-    pixels.push_back(pair.pixel);
-  }
+  SplitPairs(*pairs, &world, &pixels);
   auto dlt = calib::SolveDlt(world, pixels);
   if (!dlt.ok()) {
     // SolveDlt counts pairs in input order; the file is what the user has in front of them.
@@ -263,10 +269,7 @@ absl::Status RunGroundPose(int argc, char** argv) {
   if (!pairs.ok()) return pairs.status();
   std::vector<Eigen::Vector3d> world;
   std::vector<Eigen::Vector2d> pixels;
-  for (const calib::PointPair& pair : *pairs) {
-    world.push_back(pair.world);
-    pixels.push_back(pair.pixel);
-  }
+  SplitPairs(*pairs, &world, &pixels);
   auto pose = calib::SolveCameraPose(*model, world, pixels);
   if (!pose.ok()) {
     // A pair number is more use with its line in the file.
