@@ -286,12 +286,29 @@ absl::Status WriteRig(const Rig& rig, const fs::path& path) {
     out << YAML::EndSeq;
     out << YAML::Key << "swing_joint" << YAML::Value << rig.machine.swing_joint;
     out << YAML::Key << "occluder_margin_m" << YAML::Value << Num(std::round(rig.machine.occluder_margin_m * 1e6) / 1e6);
+    // Keys at their defaults are left out (the files stay as short as written by hand), any
+    // other value is kept: a rig read and written back loses nothing.
+    const decltype(rig.machine) machine_defaults{};
+    if (rig.machine.limit_tolerance_rad != machine_defaults.limit_tolerance_rad) {
+      out << YAML::Key << "limit_tolerance_rad" << YAML::Value << Num(rig.machine.limit_tolerance_rad);
+    }
     out << YAML::EndMap;
   }
+  const DomeOptions dome_defaults;
   out << YAML::Key << "dome" << YAML::Value << YAML::Flow << YAML::BeginMap
       << YAML::Key << "ground_radius_m" << YAML::Value << Num(rig.dome.ground_radius_m)
       << YAML::Key << "radius_m" << YAML::Value << Num(rig.dome.radius_m)
-      << YAML::Key << "target_vertices" << YAML::Value << rig.dome.target_vertices << YAML::EndMap;
+      << YAML::Key << "target_vertices" << YAML::Value << rig.dome.target_vertices;
+  if (rig.dome.ground_share != dome_defaults.ground_share) {
+    out << YAML::Key << "ground_share" << YAML::Value << Num(rig.dome.ground_share);
+  }
+  if (rig.dome.outer_ratio != dome_defaults.outer_ratio) {
+    out << YAML::Key << "outer_ratio" << YAML::Value << Num(rig.dome.outer_ratio);
+  }
+  if (rig.dome.occlusion_below_ground_m != dome_defaults.occlusion_below_ground_m) {
+    out << YAML::Key << "occlusion_below_ground_m" << YAML::Value << Num(rig.dome.occlusion_below_ground_m);
+  }
+  out << YAML::EndMap;
   out << YAML::Key << "blend" << YAML::Value << YAML::Flow << YAML::BeginMap
       << YAML::Key << "theta_th_deg" << YAML::Value << Num(rig.blend.theta_th_rad * 180.0 / M_PI) << YAML::EndMap;
   out << YAML::Key << "cameras" << YAML::Value << YAML::BeginSeq;

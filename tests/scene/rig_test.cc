@@ -60,6 +60,31 @@ TEST_F(RigFileTest, ReadsEveryFieldAndWritesItBack) {
   EXPECT_NEAR(copy->blend.theta_th_rad, rig->blend.theta_th_rad, 1e-12);
 }
 
+TEST_F(RigFileTest, OptionalKeysSurviveAWriteBack) {
+  // A calibration tool reads a rig, changes poses and writes it: the tuning keys must stay.
+  std::string text = kGoodRig;
+  text.replace(text.find("occluder_margin_m: 0.2"), 22, "occluder_margin_m: 0.2\n  limit_tolerance_rad: 0.05");
+  text.replace(text.find("target_vertices: 20000}"), 23,
+               "target_vertices: 20000, ground_share: 0.7, outer_ratio: 3, occlusion_below_ground_m: 2.5}");
+  auto rig = ReadRig(Write("tuned.yaml", text));
+  ASSERT_TRUE(rig.ok()) << rig.status();
+  ASSERT_TRUE(WriteRig(*rig, dir_ / "tuned_copy.yaml").ok());
+  auto copy = ReadRig(dir_ / "tuned_copy.yaml");
+  ASSERT_TRUE(copy.ok()) << copy.status();
+  EXPECT_DOUBLE_EQ(copy->machine.limit_tolerance_rad, 0.05);
+  EXPECT_DOUBLE_EQ(copy->dome.ground_share, 0.7);
+  EXPECT_DOUBLE_EQ(copy->dome.outer_ratio, 3.0);
+  EXPECT_DOUBLE_EQ(copy->dome.occlusion_below_ground_m, 2.5);
+  // Keys at their defaults are not written out.
+  auto plain = ReadRig(Write("plain.yaml", kGoodRig));
+  ASSERT_TRUE(plain.ok());
+  ASSERT_TRUE(WriteRig(*plain, dir_ / "plain_copy.yaml").ok());
+  std::ifstream plain_copy(dir_ / "plain_copy.yaml");
+  const std::string written((std::istreambuf_iterator<char>(plain_copy)), std::istreambuf_iterator<char>());
+  EXPECT_EQ(written.find("ground_share"), std::string::npos) << written;
+  EXPECT_EQ(written.find("limit_tolerance_rad"), std::string::npos) << written;
+}
+
 void ExpectError(const absl::StatusOr<Rig>& rig, const std::string& needle) {
   ASSERT_FALSE(rig.ok()) << "expected an error containing '" << needle << "'";
   EXPECT_NE(rig.status().message().find(needle), std::string::npos) << rig.status().message();
