@@ -21,6 +21,7 @@
 #include "absl/strings/str_split.h"
 #include "absl/strings/string_view.h"
 #include "absl/strings/strip.h"
+#include "calib/csv_rows.h"
 
 namespace excaview::calib {
 namespace {
@@ -272,14 +273,10 @@ absl::StatusOr<std::vector<PointPair>> ReadPointPairsCsv(const std::filesystem::
   constexpr std::array<absl::string_view, 5> kColumns = {"X", "Y", "Z", "u", "v"};
   std::vector<PointPair> pairs;
   bool have_header = false;
-  std::string raw;
-  for (int number = 1; std::getline(in, raw); ++number) {
-    absl::string_view line = raw;
-    if (number == 1) absl::ConsumePrefix(&line, "\xEF\xBB\xBF");  // spreadsheets write a BOM
-    line = absl::StripAsciiWhitespace(line);  // also drops a '\r'
-    if (line.empty() || line.front() == '#') continue;
-    std::vector<absl::string_view> fields = absl::StrSplit(line, ',');
-    for (absl::string_view& field : fields) field = absl::StripAsciiWhitespace(field);
+  for (CsvRows rows(in); rows.Next();) {
+    const int number = rows.number();
+    const absl::string_view line = rows.line();
+    const std::vector<absl::string_view>& fields = rows.fields();
     if (!have_header) {
       if (!std::equal(fields.begin(), fields.end(), kColumns.begin(), kColumns.end())) {
         return at(number, absl::StrCat("expected the header 'X,Y,Z,u,v', found '", line, "'"));

@@ -18,6 +18,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
+#include "calib/csv_rows.h"
 #include "calib/camera_model.h"
 #include "calib/ground_pose.h"
 #include "calib/yaml_fields.h"
@@ -248,14 +249,10 @@ absl::StatusOr<std::vector<ArmPose>> ReadArmPosesCsv(const std::filesystem::path
   };
   std::vector<Column> columns;
   std::vector<ArmPose> poses;
-  std::string raw;
-  for (int number = 1; std::getline(in, raw); ++number) {
-    absl::string_view line = raw;
-    if (number == 1) absl::ConsumePrefix(&line, "\xEF\xBB\xBF");  // spreadsheets write a BOM
-    line = absl::StripAsciiWhitespace(line);                      // also drops a '\r'
-    if (line.empty() || line.front() == '#') continue;
-    std::vector<absl::string_view> fields = absl::StrSplit(line, ',');
-    for (absl::string_view& field : fields) field = absl::StripAsciiWhitespace(field);
+  for (CsvRows rows(in); rows.Next();) {
+    const int number = rows.number();
+    const absl::string_view line = rows.line();
+    const std::vector<absl::string_view>& fields = rows.fields();
     if (columns.empty()) {
       if (fields.size() < 2 || fields[0] != "image") {
         return at(number, absl::StrCat("expected the header 'image,JOINT,...' (e.g. "
