@@ -146,10 +146,7 @@ bool DepthLayerImage::Key::Same(const Key& o) const {
   return frame == o.frame && capture_us == o.capture_us && upper_from_mesh == o.upper_from_mesh &&
          upper_from_view == o.upper_from_view && view.projection == o.view.projection && view.width == o.view.width &&
          view.height == o.view.height && view.horizontal_fov_deg == o.view.horizontal_fov_deg &&
-         view.metres_per_pixel == o.view.metres_per_pixel && style.layers == o.style.layers &&
-         style.height_range_m == o.style.height_range_m && style.wire_every == o.style.wire_every &&
-         style.wire_width_px == o.style.wire_width_px && style.point_every == o.style.point_every &&
-         style.point_radius_px == o.style.point_radius_px && method == o.method;
+         view.metres_per_pixel == o.view.metres_per_pixel && style == o.style && method == o.method;
 }
 
 void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f& upper_from_mesh,

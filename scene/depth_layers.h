@@ -56,6 +56,8 @@ struct DepthLayerStyle {
   float wire_width_px = 1.5f;
   int point_every = 1;                    // a dot on every this many mesh vertices (both ways)
   float point_radius_px = 1.2f;
+
+  bool operator==(const DepthLayerStyle&) const = default;
 };
 
 // The colour of height `height_m` above the ground (negative: below), RGB.

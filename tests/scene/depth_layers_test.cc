@@ -73,6 +73,12 @@ VirtualCamera TopView() {
   return view;
 }
 
+// Draws `f`'s mesh, where it was built, into the top view by the raster.
+void DrawTop(const Fixture& f, const DepthLayerStyle& style, DepthLayerImage* image) {
+  image->Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
+              DepthLayerImage::Method::kRaster);
+}
+
 // Sum of coverage over the view, in pixels, and the number of pixels with any.
 struct Cover {
   double alpha_px = 0.0;
@@ -107,8 +113,7 @@ TEST(DepthLayers, SurfaceCoversTheSensorFootprintInItsColours) {
   DepthLayerImage image;
   DepthLayerStyle style;
   style.layers = kDepthSurface;
-  image.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
-             DepthLayerImage::Method::kRaster);
+  DrawTop(f, style, &image);
   ASSERT_TRUE(image.drawn());
   // The footprint of the grid's vertices: (639 - 0) px * 3 m / 457 px by 638 px rows... in
   // metres, i.e. 4.19 m x 3.13 m, 1 cm pixels.
@@ -136,11 +141,9 @@ TEST(DepthLayers, WireframeLinesHaveTheirWidthInPixelsAndTheHeightColour) {
   DepthLayerImage surface, wire;
   DepthLayerStyle style;
   style.layers = kDepthSurface;
-  surface.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
-               DepthLayerImage::Method::kRaster);
+  DrawTop(f, style, &surface);
   style.layers = kDepthWireframe;
-  wire.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
-            DepthLayerImage::Method::kRaster);
+  DrawTop(f, style, &wire);
   // Lines every wire_every vertices of step 2 pixels: 12 * 2 * 3 m / 457 px = 15.76 cm apart,
   // 1.5 px wide, in both directions: 1 - (1 - 1.5 / 15.76)^2 of the area.
   const double period_px = style.wire_every * 2 * 3.0 / 457.0 / 0.01;
@@ -172,8 +175,7 @@ TEST(DepthLayers, WireframeColourFollowsHeight) {
   DepthLayerImage wire;
   DepthLayerStyle style;
   style.layers = kDepthWireframe;
-  wire.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
-            DepthLayerImage::Method::kRaster);
+  DrawTop(f, style, &wire);
   int opaque = 0;
   for (size_t p = 0; p < static_cast<size_t>(600) * 440; ++p) {
     const std::uint32_t c = wire.rgba(p);
@@ -190,12 +192,10 @@ TEST(DepthLayers, PointsAreDotsOfTheirRadius) {
   DepthLayerImage surface, points;
   DepthLayerStyle style;
   style.layers = kDepthSurface;
-  surface.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
-               DepthLayerImage::Method::kRaster);
+  DrawTop(f, style, &surface);
   style.layers = kDepthPoints;
   style.point_every = 8;
-  points.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
-              DepthLayerImage::Method::kRaster);
+  DrawTop(f, style, &points);
   // One dot per 8 x 8 vertices, each pi r^2 (plus the ramp's pi / 12) pixels.
   const double period_px = style.point_every * 2 * 3.0 / 457.0 / 0.01;
   const double r = style.point_radius_px;
@@ -262,8 +262,7 @@ TEST(DepthLayers, MeshPlacedByUpperFromMesh) {
   const Eigen::Isometry3f shift(Eigen::Translation3f(0.5f, 0.0f, 0.0f));
   image.Draw(f.depth, shift, TopView(), TopView().parent_from_view, style, DepthLayerImage::Method::kRaster);
   DepthLayerImage unshifted;
-  unshifted.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
-                 DepthLayerImage::Method::kRaster);
+  DrawTop(f, style, &unshifted);
   // The top view has the upper frame's x up in the image: 0.5 m is 50 rows.
   for (int y = 100; y < 300; y += 17) {
     for (int x = 100; x < 500; x += 23) {
@@ -285,8 +284,7 @@ TEST(DepthLayers, ANewFrameInTheSameBuffersIsDrawnAgain) {
   DepthLayerStyle style;
   style.layers = kDepthSurface;
   const size_t centre = static_cast<size_t>(220) * 600 + 300;
-  image.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
-             DepthLayerImage::Method::kRaster);
+  DrawTop(f, style, &image);
   EXPECT_NEAR(image.distance(centre), 10.0f, 1e-3);
   const RgbdSensor sensor;
   RgbdFrame higher = PlaneFrame(sensor, 2000);
@@ -294,14 +292,12 @@ TEST(DepthLayers, ANewFrameInTheSameBuffersIsDrawnAgain) {
   auto builder = DepthMeshBuilder::Create(sensor);
   ASSERT_TRUE(builder->Build(higher, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &f.depth.mesh).ok());
   ASSERT_TRUE(f.depth.geometry->Update(f.depth.mesh).ok());
-  image.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
-             DepthLayerImage::Method::kRaster);
+  DrawTop(f, style, &image);
   EXPECT_NEAR(image.distance(centre), 9.0f, 1e-3);
   // A different style redraws too: lines cover a fraction of what the surface does.
   const double surface_px = Measure(image).alpha_px;
   style.layers = kDepthWireframe;
-  image.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
-             DepthLayerImage::Method::kRaster);
+  DrawTop(f, style, &image);
   EXPECT_LT(Measure(image).alpha_px, 0.4 * surface_px);
 }
 
@@ -310,8 +306,7 @@ TEST(DepthLayers, NoLayersDrawsNothing) {
   DepthLayerImage image;
   DepthLayerStyle style;
   style.layers = 0;
-  image.Draw(f.depth, Eigen::Isometry3f::Identity(), TopView(), TopView().parent_from_view, style,
-             DepthLayerImage::Method::kRaster);
+  DrawTop(f, style, &image);
   EXPECT_FALSE(image.drawn());
   EXPECT_EQ(Measure(image).pixels, 0);
 }
