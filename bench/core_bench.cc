@@ -38,6 +38,10 @@ struct World {
   std::unique_ptr<scene::DepthMeshUpdater> depth_updater;
   std::shared_ptr<const scene::DepthMeshFrame> depth;
   std::shared_ptr<const scene::FrameState> frame_with_depth;
+  // The same rig with the dome texture (scene/dome_texture.h), and the frame prepared on it.
+  std::unique_ptr<scene::Renderer> textured;
+  double texture_build_s = 0.0;
+  std::vector<cv::Mat> images;
 };
 
 World& GetWorld() {
@@ -54,7 +58,15 @@ World& GetWorld() {
     w->sim = std::move(*sim::Simulator::Create(w->rig, w->device));
     w->renderer = std::move(*scene::Renderer::Create(w->rig, w->device));
     w->angles = sim::DiggingCycle::At(7.5);
-    w->frame = *w->renderer->PrepareFrame(w->angles, *w->sim->RenderCameras(w->angles));
+    w->images = *w->sim->RenderCameras(w->angles);
+    w->frame = *w->renderer->PrepareFrame(w->angles, w->images);
+    const auto t0 = std::chrono::steady_clock::now();
+    scene::RendererOptions with_texture;
+    with_texture.dome_texture = true;
+    w->textured = std::move(*scene::Renderer::Create(w->rig, w->device, with_texture));
+    w->texture_build_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::fprintf(stderr, "renderer with the dome texture: %.2f s to create, records %.0f MB\n", w->texture_build_s,
+                 w->textured->dome_texture()->Bytes() / 1e6);
     const scene::MachineModel& m = w->renderer->machine();
     for (size_t l = 0; l < m.links().size(); ++l) {
       if (m.links()[l].fixed_in_upper) continue;
@@ -156,6 +168,38 @@ void RunMovingView(benchmark::State& state, const scene::Renderer& renderer, con
     benchmark::DoNotOptimize(rgb.data);
   }
 }
+
+// A moving viewer shading the dome from the frame's texture. cold:1 gives every frame a new
+// sensor frame whose texture nothing has blended yet (the worst case: one view per sensor
+// frame); cold:0 renders from one frame whose texture the first iteration blended (the cost
+// of each further view of the frame).
+void BM_RenderMovingTexture1280x720(benchmark::State& state) {
+  World& w = GetWorld();
+  const bool cold = state.range(0) != 0;
+  const bool birdseye = state.range(1) != 0;
+  const auto start = *scene::ViewPreset(birdseye ? "birdseye" : "rear", 1280, 720);
+  std::shared_ptr<const scene::FrameState> frame = *w.textured->PrepareFrame(w.angles, w.images);
+  scene::RenderOptions options;
+  options.dome = scene::DomeSampling::kTexture;
+  cv::Mat rgb;
+  scene::ViewCache cache;
+  int step = 0;
+  double tiles = 0;
+  for (auto _ : state) {
+    if (cold) {
+      state.PauseTiming();
+      frame = *w.textured->PrepareFrame(w.angles, w.images);
+      state.ResumeTiming();
+    }
+    w.textured->Render(*frame, OrbitView(start, ++step), options, &rgb, &cache);
+    benchmark::DoNotOptimize(rgb.data);
+    tiles = frame->texture[0]->tiles_filled();
+  }
+  state.counters["tiles_blended"] = tiles;
+  state.counters["texture_MB"] = tiles * scene::DomeTextureLayout::kTileSize * 4 / 1e6;
+}
+BENCHMARK(BM_RenderMovingTexture1280x720)->Args({0, 0})->Args({1, 0})->Args({0, 1})->Args({1, 1})
+    ->ArgNames({"cold", "birdseye"})->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
 void BM_RenderMovingView1280x720(benchmark::State& state) {
   World& w = GetWorld();

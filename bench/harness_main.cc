@@ -55,6 +55,7 @@ Daemon (one of):
     --sim-recording FILE     replay FILE instead of the default recording
     --cache-dir DIR          where the default recording is kept
     --decode-scale N         the daemon decodes camera JPEGs at 1/N size (1, 2, 4)
+    --dome-sampling S        the daemon's dome sampling: texture (its default) or cameras
     --daemon-binary FILE     the excaview-server to start (default: found beside this program)
     --daemon-log FILE        the daemon's log (default: a temporary file, printed on failure)
   --server HOST:PORT         a running daemon that a machine feeds; CPU and memory are reported
@@ -317,7 +318,7 @@ void TimingJson(std::ostream& j, const char* name, const v1::TimingSummary& t) {
 
 absl::Status Run(int argc, char** argv) {
   auto args = CliArgs::Parse(argc, argv,
-                             {"server", "daemon-pid", "sim-rig", "sim-recording", "cache-dir", "decode-scale", "daemon-binary",
+                             {"server", "daemon-pid", "sim-rig", "sim-recording", "cache-dir", "decode-scale", "dome-sampling", "daemon-binary",
                               "daemon-log", "viewers", "size", "quality", "mode", "arm", "motion", "max-fps",
                               "duration", "warmup", "wait", "json"},
                              {"help"});
@@ -368,7 +369,7 @@ absl::Status Run(int argc, char** argv) {
   if (*warmup < 0) return absl::InvalidArgumentError("--warmup must be >= 0");
   const bool external = args->Has("server");
   if (external && (args->Has("sim-rig") || args->Has("sim-recording") || args->Has("cache-dir") || args->Has("decode-scale") ||
-                   args->Has("daemon-binary") || args->Has("daemon-log"))) {
+                   args->Has("dome-sampling") || args->Has("daemon-binary") || args->Has("daemon-log"))) {
     return absl::InvalidArgumentError("--server connects to a running daemon: --sim-*, --cache-dir and --daemon-* "
                                       "are for the daemon this program starts");
   }
@@ -406,7 +407,7 @@ absl::Status Run(int argc, char** argv) {
       binary = fs::exists(self / "excaview-server") ? self / "excaview-server" : self.parent_path() / "tools" / "excaview-server";
     }
     std::vector<std::string> dargs = {"--sim", "--listen", server};
-    for (const char* o : {"sim-rig", "sim-recording", "cache-dir", "decode-scale"}) {
+    for (const char* o : {"sim-rig", "sim-recording", "cache-dir", "decode-scale", "dome-sampling"}) {
       if (args->Has(o)) {
         dargs.push_back(absl::StrCat("--", o));
         dargs.push_back(args->Get(o));

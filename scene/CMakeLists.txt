@@ -12,6 +12,7 @@ add_library(excaview_scene
   image_io.cc
   virtual_camera.cc
   dome_raster.cc
+  dome_texture.cc
   renderer.cc
   rgbd_sensor.cc
   depth_mesh.cc

@@ -65,6 +65,28 @@ inline void StoreSum(__m128i sum, std::uint8_t* out) {
 }
 #endif
 
+// Bilinear sample of 0xAABBGGRR texels at p (top left) with 4-bit fractions fx, fy: RGB out.
+inline void BilinearRgba(const std::uint32_t* p, int stride, int fx, int fy, std::uint8_t* out) {
+  const int w00 = (16 - fx) * (16 - fy), w10 = fx * (16 - fy), w01 = (16 - fx) * fy, w11 = fx * fy;
+#if defined(__SSSE3__) && defined(__SSE4_1__)
+  // Texel pairs as 16-bit lanes; weights sum to 256, so every partial sum fits unsigned 16 bits.
+  const __m128i r0 = _mm_cvtepu8_epi16(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p)));
+  const __m128i r1 = _mm_cvtepu8_epi16(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p + stride)));
+  const __m128i k0 = _mm_setr_epi16(w00, w00, w00, w00, w10, w10, w10, w10);
+  const __m128i k1 = _mm_setr_epi16(w01, w01, w01, w01, w11, w11, w11, w11);
+  __m128i sum = _mm_add_epi16(_mm_mullo_epi16(r0, k0), _mm_mullo_epi16(r1, k1));
+  sum = _mm_add_epi16(sum, _mm_srli_si128(sum, 8));
+  sum = _mm_srli_epi16(_mm_add_epi16(sum, _mm_set1_epi16(128)), 8);
+  const std::uint32_t packed = static_cast<std::uint32_t>(_mm_cvtsi128_si32(_mm_packus_epi16(sum, sum)));
+  out[0] = packed & 0xFF; out[1] = (packed >> 8) & 0xFF; out[2] = (packed >> 16) & 0xFF;
+#else
+  for (int ch = 0; ch < 3; ++ch) {
+    auto c = [ch](std::uint32_t t) { return static_cast<int>((t >> (8 * ch)) & 0xFF); };
+    out[ch] = static_cast<std::uint8_t>((c(p[0]) * w00 + c(p[1]) * w10 + c(p[stride]) * w01 + c(p[stride + 1]) * w11 + 128) >> 8);
+  }
+#endif
+}
+
 // A camera chosen for a dome point: its pixel in 1/16 px and its incidence in ViewCache units.
 struct Pick {
   int camera = -1;
@@ -222,7 +244,8 @@ struct Renderer::TilePacket {
   }
 };
 
-absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::shared_ptr<EmbreeDevice> device) {
+absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::shared_ptr<EmbreeDevice> device,
+                                                           const RendererOptions& options) {
   std::unique_ptr<Renderer> r(new Renderer());
   r->rig_ = rig;
   r->device_ = std::move(device);
@@ -263,6 +286,12 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
     if (diff >= th_units) break;
     const float alpha = BlendAlpha(static_cast<float>(diff / ViewCache::kIncidenceScale), static_cast<float>(rig.blend.theta_th_rad));
     r->blend_lut_.push_back(static_cast<std::uint16_t>(std::lround(alpha * 256.0f)));
+  }
+  if (options.dome_texture) {
+    auto layout = DomeTextureLayout::Create(r->dome_.options, options.texture);
+    if (!layout.ok()) return layout.status();
+    r->texture_ = std::make_unique<DomeTextureLayout>(std::move(*layout));
+    r->BuildTextureRecords();
   }
   if (auto s = r->device_->TakeError(); !s.ok()) return s;
   return r;
@@ -332,6 +361,9 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const J
       cv::resize(finer, frame->mips[c][l], cv::Size((finer.cols + 1) / 2, (finer.rows + 1) / 2), 0, 0, cv::INTER_AREA);
     }
   });
+  if (texture_) {
+    for (auto& t : frame->texture) t = std::make_unique<DomeTextureFrame>(*texture_);
+  }
   if (depth && depth->geometry) {
     frame->upper_from_depth_mesh = depth->mesh.UpperNowFromMesh(frame->swing_rad).cast<float>();
     frame->depth = std::move(depth);
@@ -361,6 +393,12 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
       DrawHeightLegend(options.depth.height_range_m, rgb);
     }
   };
+  if (options.dome == DomeSampling::kTexture && frame.texture[static_cast<int>(options.mode)]) {
+    // Shared by every view of the frame: no per-view dome state to build or keep.
+    RenderDirect(frame, upper_from_view, view, options, depth, rgb, nullptr, /*from_texture=*/true);
+    finish();
+    return;
+  }
   if (cache == nullptr) {
     RenderDirect(frame, upper_from_view, view, options, depth, rgb);
     finish();
@@ -472,6 +510,14 @@ struct Renderer::DomeTile {
   TileProjections proj;
 };
 
+struct Renderer::TextureTile {
+  int has_point[16];
+  float t[16];           // ray distance to the dome (infinity: no hit)
+  DomePart part[16];
+  int level[16];
+  int u[16], v[16];      // at `level`, 1/16 texel, texel centres at +8
+};
+
 void Renderer::TraceDomeTile(const PixelRays& rays, int x0, int y0, RTCIntersectContext* context, TilePacket* packet,
                              DomeTile* out) const {
   packet->Fill(rays, x0, y0);
@@ -510,8 +556,9 @@ void Renderer::RasterDomeTile(const DomeRaster& raster, const PixelRays& rays, i
 
 void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view,
                             const VirtualCamera& view, const RenderOptions& options, const DepthLayerImage* depth,
-                            cv::Mat* rgb, const DomeRaster* raster) const {
+                            cv::Mat* rgb, const DomeRaster* raster, bool from_texture) const {
   const PixelRays rays(view, upper_from_view);
+  const DomeTextureFrame* texture = from_texture ? frame.texture[static_cast<int>(options.mode)].get() : nullptr;
   const CameraMask* tri_mask = AllowedCameras(frame, options.mode);
   const bool draw_machine = options.arm != ArmStyle::kHidden;
   const int ghost = static_cast<int>(std::lround(options.ghost_opacity * 256.0f));
@@ -561,17 +608,51 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     RTCIntersectContext context;
     TilePacket packet;
     DomeTile dome;
+    TextureTile tex;
     for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
-        if (raster != nullptr) {
+        if (texture != nullptr) {
+          TextureDomeTile(rays, x0, y0, &tex);
+          std::copy(tex.t, tex.t + 16, dome.t);
+        } else if (raster != nullptr) {
           RasterDomeTile(*raster, rays, x0, y0, &dome);
         } else {
           TraceDomeTile(rays, x0, y0, &context, &packet, &dome);
         }
 
+        // One bilinear sample of the frame's texture, its tile blended first if no view has
+        // needed it yet.
+        auto sample_texture = [&](int i, std::uint8_t* out) {
+          if (!tex.has_point[i]) {
+            out[0] = out[1] = out[2] = 0;
+            return;
+          }
+          const DomePart part = tex.part[i];
+          const int level = tex.level[i];
+          const DomeTextureLayout::Grid& g = texture_->grid(part, level);
+          const unsigned x = static_cast<unsigned>(std::max(tex.u[i] - 8, 0)), y = static_cast<unsigned>(std::max(tex.v[i] - 8, 0));
+          unsigned tx0 = x >> 4, ty0 = y >> 4;
+          int fx = static_cast<int>(x & 15), fy = static_cast<int>(y & 15);
+          const unsigned last = static_cast<unsigned>(g.size - 1);
+          if (tx0 >= last) { tx0 = last; fx = 0; }
+          if (ty0 >= last) { ty0 = last; fy = 0; }
+          const int tile = static_cast<int>((ty0 >> 5) * static_cast<unsigned>(g.tiles) + (tx0 >> 5));
+          const std::uint32_t* texels = texture->ReadyTile(part, level, tile);
+          if (texels == nullptr) {
+            texels = texture->Tile(part, level, tile, [&](std::uint32_t* t) {
+              FillTextureTile(frame, options.mode, part, level, tile, t);
+            });
+          }
+          BilinearRgba(texels + (ty0 & 31) * DomeTextureLayout::kTileStride + (tx0 & 31), DomeTextureLayout::kTileStride, fx,
+                       fy, out);
+        };
         // The two allowed cameras with the smallest incidence angles (Eq. 4-6).
         auto shade_dome = [&](int i, std::uint8_t* out) {
+          if (texture != nullptr) {
+            sample_texture(i, out);
+            return;
+          }
           Pick picks[2];
           int n = 0;
           if (dome.has_point[i]) {
@@ -660,22 +741,7 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
   // The candidates are sorted by incidence, so the first two the mask allows are the two with
   // the smallest angles.
   auto shade_dome = [&](size_t pixel, std::uint8_t* out) {
-    const ViewCache::DomePixel& px = cache->dome[pixel];
-    if (px.triangle == ViewCache::kNoHit) {
-      out[0] = out[1] = out[2] = 0;
-      return;
-    }
-    const CameraMask allowed = tri_mask[px.triangle];
-    Pick picks[2];
-    int n = 0;
-    for (int k = 0; k < ViewCache::kMaxCandidates; ++k) {
-      const int cam = (px.cameras >> (4 * k)) & 0xF;
-      if (cam == ViewCache::kNoCamera) break;
-      if (!(allowed & (1u << cam))) continue;
-      picks[n] = {cam, px.uv[2 * k] << to16, px.uv[2 * k + 1] << to16, px.incidence[k], (px.levels >> (2 * k)) & 3};
-      if (++n == 2) break;
-    }
-    BlendPicks(frame.mips, frame.base_level, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
+    ShadeRecord(frame, tri_mask, cache->dome[pixel], to16, out);
   };
   // The depth mesh where it is drawn, over the dome where it does not cover the pixel.
   auto shade_background = [&](size_t pixel, std::uint8_t* out) {
@@ -763,6 +829,304 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
       }
     }
   });
+}
+
+void Renderer::ShadeRecord(const FrameState& frame, const CameraMask* tri_mask, const DomeSampleRecord& record,
+                           int to16, std::uint8_t* out) const {
+  if (record.triangle == DomeSampleRecord::kNoHit) {
+    out[0] = out[1] = out[2] = 0;
+    return;
+  }
+  // The candidates are sorted by incidence, so the first two the mask allows are the two with
+  // the smallest angles.
+  const CameraMask allowed = tri_mask[record.triangle];
+  Pick picks[2];
+  int n = 0;
+  for (int k = 0; k < DomeSampleRecord::kMaxCandidates; ++k) {
+    const int cam = (record.cameras >> (4 * k)) & 0xF;
+    if (cam == DomeSampleRecord::kNoCamera) break;
+    if (!(allowed & (1u << cam))) continue;
+    picks[n] = {cam, record.uv[2 * k] << to16, record.uv[2 * k + 1] << to16, record.incidence[k],
+                (record.levels >> (2 * k)) & 3};
+    if (++n == 2) break;
+  }
+  BlendPicks(frame.mips, frame.base_level, picks[0], picks[1],
+             n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
+}
+
+namespace {
+
+// Fractional bits of the camera pixels a record keeps: as many as fit the widest camera.
+int RecordUvShift(const Rig& rig) {
+  int widest = 1;
+  for (const RigCamera& cam : rig.cameras) widest = std::max({widest, cam.model.width(), cam.model.height()});
+  int shift = 4;
+  while (shift > 0 && (widest << shift) > 0xFFFF) --shift;
+  return shift;
+}
+
+}  // namespace
+
+void Renderer::BuildTextureRecords() {
+  const int uv_shift = RecordUvShift(rig_);
+  const float uv_scale = static_cast<float>(1 << uv_shift);
+  for (DomePart part : {DomePart::kGround, DomePart::kWall}) {
+    for (int level = 0; level < DomeTextureLayout::kLevels; ++level) {
+      DomeTextureLayout::Grid& grid = texture_->mutable_grid(part, level);
+      grid.uv_shift = uv_shift;
+      grid.records.assign(static_cast<size_t>(grid.size) * grid.size, DomeSampleRecord{});
+      const double texel = static_cast<double>(1 << level);  // level-0 texels per texel
+      const int blocks = (grid.size + kTile - 1) / kTile;
+      // 4 x 4 texels at a time, as a view's tile: one packet of rays finds their dome triangles,
+      // and ProjectTile picks each camera's mip level from the texel's neighbours.
+      tbb::parallel_for(tbb::blocked_range<int>(0, blocks), [&](const tbb::blocked_range<int>& rows) {
+        RTCIntersectContext context;
+        TilePacket packet;
+        DomeTile dome;
+        for (int by = rows.begin(); by != rows.end(); ++by) {
+          for (int bx = 0; bx < blocks; ++bx) {
+            for (int i = 0; i < 16; ++i) {
+              const int tx = std::min(bx * kTile + i % kTile, grid.size - 1);
+              const int ty = std::min(by * kTile + i / kTile, grid.size - 1);
+              Eigen::Vector3d p;
+              const double u = (tx + 0.5) * texel, v = (ty + 0.5) * texel;
+              const bool on = part == DomePart::kGround ? texture_->GroundPoint(u, v, &p) : texture_->WallPoint(u, v, &p);
+              // Ground: straight down onto the disk; wall: out from the sphere's centre.
+              Eigen::Vector3d o, d;
+              float t0 = 0.0f, t1 = 0.1f;
+              if (part == DomePart::kGround) {
+                o = p + Eigen::Vector3d(0, 0, 0.05);
+                d = Eigen::Vector3d(0, 0, -1);
+              } else {
+                const Eigen::Vector3d c(0, 0, texture_->wall_centre_z());
+                d = (p - c).normalized();
+                o = p - 0.5 * d;
+                t1 = 1.0f;
+              }
+              packet.valid[i] = on ? -1 : 0;
+              packet.origins[i] = o.cast<float>();
+              packet.dirs[i] = d.cast<float>();
+              RTCRay16& ray = packet.rh.ray;
+              ray.org_x[i] = static_cast<float>(o.x()); ray.org_y[i] = static_cast<float>(o.y()); ray.org_z[i] = static_cast<float>(o.z());
+              ray.dir_x[i] = static_cast<float>(d.x()); ray.dir_y[i] = static_cast<float>(d.y()); ray.dir_z[i] = static_cast<float>(d.z());
+              ray.tnear[i] = t0;
+              ray.tfar[i] = t1;
+              ray.time[i] = 0.0f;
+              ray.mask[i] = 0xFFFFFFFF;
+              ray.id[i] = 0;
+              ray.flags[i] = 0;
+              packet.rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+              packet.rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+            }
+            rtcInitIntersectContext(&context);
+            rtcIntersect16(packet.valid, dome_scene_.get(), &context, &packet.rh);
+            for (int i = 0; i < 16; ++i) {
+              dome.has_point[i] = packet.valid[i] && packet.rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
+              dome.prims[i] = packet.rh.hit.primID[i];
+              dome.bary_u[i] = packet.rh.hit.u[i];
+              dome.bary_v[i] = packet.rh.hit.v[i];
+            }
+            ProjectTile(dome.has_point, dome.prims, dome.bary_u, dome.bary_v, &dome.proj);
+            for (int i = 0; i < 16; ++i) {
+              const int tx = bx * kTile + i % kTile, ty = by * kTile + i / kTile;
+              if (!dome.has_point[i] || tx >= grid.size || ty >= grid.size) continue;
+              DomeSampleRecord& out = grid.records[static_cast<size_t>(ty) * grid.size + tx];
+              out.triangle = dome.prims[i];
+              for (int k = 0; k < std::min(dome.proj.count[i], DomeSampleRecord::kMaxCandidates); ++k) {
+                const TileProjections::Projection& pr = dome.proj.p[i][k];
+                out.cameras = static_cast<std::uint16_t>((out.cameras & ~(0xF << (4 * k))) | (pr.camera << (4 * k)));
+                out.levels = static_cast<std::uint8_t>(out.levels | (pr.level << (2 * k)));
+                out.incidence[k] = static_cast<std::uint16_t>(pr.incidence);
+                out.uv[2 * k] = static_cast<std::uint16_t>(RoundNonNegative(pr.u * uv_scale));
+                out.uv[2 * k + 1] = static_cast<std::uint16_t>(RoundNonNegative(pr.v * uv_scale));
+              }
+            }
+          }
+        }
+      });
+    }
+  }
+}
+
+void Renderer::FillTextureTile(const FrameState& frame, RenderMode mode, DomePart part, int level, int tile,
+                               std::uint32_t* texels) const {
+  const DomeTextureLayout::Grid& grid = texture_->grid(part, level);
+  const CameraMask* tri_mask = AllowedCameras(frame, mode);
+  const int to16 = 4 - grid.uv_shift;
+  const int x0 = (tile % grid.tiles) * DomeTextureLayout::kTileTexels;
+  const int y0 = (tile / grid.tiles) * DomeTextureLayout::kTileTexels;
+  for (int ly = 0; ly < DomeTextureLayout::kTileStride; ++ly) {
+    const int gy = std::min(y0 + ly, grid.size - 1);
+    const DomeSampleRecord* row = grid.records.data() + static_cast<size_t>(gy) * grid.size;
+    std::uint32_t* out = texels + ly * DomeTextureLayout::kTileStride;
+    for (int lx = 0; lx < DomeTextureLayout::kTileStride; ++lx) {
+      std::uint8_t rgb[3];
+      ShadeRecord(frame, tri_mask, row[std::min(x0 + lx, grid.size - 1)], to16, rgb);
+      out[lx] = 0xFF000000u | rgb[0] | (static_cast<std::uint32_t>(rgb[1]) << 8) | (static_cast<std::uint32_t>(rgb[2]) << 16);
+    }
+  }
+}
+
+void Renderer::TextureDomeTile(const PixelRays& rays, int x0, int y0, TextureTile* out) const {
+  const DomeTextureLayout& tex = *texture_;
+  const float rg2 = tex.ground_radius() * tex.ground_radius();
+  const float cz = tex.wall_centre_z(), R2 = tex.wall_radius() * tex.wall_radius();
+  const float inf = std::numeric_limits<float>::infinity();
+  float u[16] = {}, v[16] = {};
+#if defined(__SSSE3__) && defined(__SSE4_1__)
+  // One tile row (4 pixels) per vector, without branches: both surfaces and both texture
+  // maps are evaluated for every pixel and the nearer hit selected.
+  const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.0f), vinf = _mm_set1_ps(inf);
+  const __m128 sign_bit = _mm_set1_ps(-0.0f);
+  auto abs_ps = [&](__m128 a) { return _mm_andnot_ps(sign_bit, a); };
+  auto copysign1 = [&](__m128 a) { return _mm_or_ps(one, _mm_and_ps(sign_bit, a)); };  // +-1 by a's sign
+  const Eigen::Matrix3f& R = rays.rot;
+  const __m128 px = _mm_add_ps(_mm_set1_ps(static_cast<float>(x0) + 0.5f - rays.cx), _mm_setr_ps(0, 1, 2, 3));
+  // The chain of divisions and square roots per pixel is what limits this loop; the
+  // directions stay unnormalised (hit points do not need it) and the distance along the unit
+  // ray comes from the direction's length, off that chain.
+#pragma GCC unroll 4
+  for (int row = 0; row < kTile; ++row) {
+    const __m128 py = _mm_set1_ps(static_cast<float>(y0 + row) + 0.5f - rays.cy);
+    __m128 ox, oy, oz, dx, dy, dz, len;
+    auto lin = [&](int r, __m128 a, __m128 b, __m128 c) {
+      return _mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_set1_ps(R(r, 0)), a), _mm_mul_ps(_mm_set1_ps(R(r, 1)), b)),
+                        _mm_mul_ps(_mm_set1_ps(R(r, 2)), c));
+    };
+    if (rays.pinhole) {
+      const __m128 f = _mm_set1_ps(rays.focal);
+      dx = lin(0, px, py, f); dy = lin(1, px, py, f); dz = lin(2, px, py, f);
+      len = _mm_sqrt_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz)));
+      ox = _mm_set1_ps(rays.trans.x()); oy = _mm_set1_ps(rays.trans.y()); oz = _mm_set1_ps(rays.trans.z());
+    } else {
+      const __m128 m = _mm_set1_ps(rays.mpp);
+      const __m128 a = _mm_mul_ps(px, m), b = _mm_mul_ps(py, m);
+      ox = _mm_add_ps(lin(0, a, b, zero), _mm_set1_ps(rays.trans.x()));
+      oy = _mm_add_ps(lin(1, a, b, zero), _mm_set1_ps(rays.trans.y()));
+      oz = _mm_add_ps(lin(2, a, b, zero), _mm_set1_ps(rays.trans.z()));
+      dx = _mm_set1_ps(R(0, 2)); dy = _mm_set1_ps(R(1, 2)); dz = _mm_set1_ps(R(2, 2));
+      len = one;
+    }
+    // Ground disk (a ray along the ground never meets it: t is then inf or NaN and fails).
+    const __m128 tg = _mm_div_ps(_mm_sub_ps(zero, oz), dz);
+    const __m128 gx = _mm_add_ps(ox, _mm_mul_ps(tg, dx)), gy = _mm_add_ps(oy, _mm_mul_ps(tg, dy));
+    const __m128 on_ground = _mm_and_ps(_mm_cmpgt_ps(tg, zero),
+                                        _mm_cmple_ps(_mm_add_ps(_mm_mul_ps(gx, gx), _mm_mul_ps(gy, gy)), _mm_set1_ps(rg2)));
+    const __m128 t_ground = _mm_blendv_ps(vinf, tg, on_ground);
+    // Wall sphere: the nearer root above the ground, else the farther.
+    // |o + t D - c|^2 = R^2 with a = |D|^2: t = (-b -+ sqrt(b^2 - a q)) / a.
+    const __m128 ocz = _mm_sub_ps(oz, _mm_set1_ps(cz));
+    const __m128 a2 = _mm_mul_ps(len, len), inv_a2 = _mm_div_ps(one, a2);
+    const __m128 b = _mm_add_ps(_mm_add_ps(_mm_mul_ps(ox, dx), _mm_mul_ps(oy, dy)), _mm_mul_ps(ocz, dz));
+    const __m128 q = _mm_sub_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(ox, ox), _mm_mul_ps(oy, oy)), _mm_mul_ps(ocz, ocz)), _mm_set1_ps(R2));
+    const __m128 disc = _mm_sub_ps(_mm_mul_ps(b, b), _mm_mul_ps(a2, q));
+    const __m128 sq = _mm_sqrt_ps(_mm_max_ps(disc, zero));
+    const __m128 t1 = _mm_mul_ps(_mm_sub_ps(_mm_sub_ps(zero, b), sq), inv_a2);
+    const __m128 t2 = _mm_mul_ps(_mm_sub_ps(sq, b), inv_a2);
+    const __m128 real = _mm_cmpge_ps(disc, zero);
+    auto wall_ok = [&](__m128 t) {
+      return _mm_and_ps(_mm_and_ps(real, _mm_cmpgt_ps(t, zero)), _mm_cmpge_ps(_mm_add_ps(oz, _mm_mul_ps(t, dz)), zero));
+    };
+    const __m128 t_wall = _mm_blendv_ps(_mm_blendv_ps(vinf, t2, wall_ok(t2)), t1, wall_ok(t1));
+    const __m128 ground = _mm_cmple_ps(t_ground, t_wall);
+    const __m128 t = _mm_min_ps(t_ground, t_wall);
+    const __m128 hx = _mm_add_ps(ox, _mm_mul_ps(t, dx)), hy = _mm_add_ps(oy, _mm_mul_ps(t, dy));
+    const __m128 hz = _mm_sub_ps(_mm_add_ps(oz, _mm_mul_ps(t, dz)), _mm_set1_ps(cz));
+    // Ground map: rho(r) / r = (A - B / r) / r, 1 / r from rsqrt and one Newton step.
+    const __m128 r2 = _mm_max_ps(_mm_add_ps(_mm_mul_ps(hx, hx), _mm_mul_ps(hy, hy)), _mm_set1_ps(1e-12f));
+    __m128 inv_r = _mm_rsqrt_ps(r2);
+    inv_r = _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(0.5f), inv_r),
+                       _mm_sub_ps(_mm_set1_ps(3.0f), _mm_mul_ps(_mm_mul_ps(r2, inv_r), inv_r)));
+    const __m128 k_outer = _mm_mul_ps(_mm_sub_ps(_mm_set1_ps(tex.rho_fine() + tex.rho_scale()),
+                                                 _mm_mul_ps(_mm_set1_ps(tex.rho_scale() * tex.fine_radius()), inv_r)),
+                                      inv_r);
+    const __m128 k = _mm_blendv_ps(_mm_set1_ps(tex.inv_texel()), k_outer, _mm_cmpgt_ps(r2, _mm_set1_ps(tex.fine_radius() * tex.fine_radius())));
+    const __m128 gc = _mm_set1_ps(tex.ground_centre());
+    const __m128 ug = _mm_add_ps(gc, _mm_mul_ps(hx, k)), vg = _mm_add_ps(gc, _mm_mul_ps(hy, k));
+    // Wall map: octahedral, the lower half folded outwards.
+    const __m128 l1 = _mm_div_ps(one, _mm_max_ps(_mm_add_ps(_mm_add_ps(abs_ps(hx), abs_ps(hy)), abs_ps(hz)), _mm_set1_ps(1e-12f)));
+    const __m128 nx = _mm_mul_ps(hx, l1), ny = _mm_mul_ps(hy, l1);
+    const __m128 below = _mm_cmplt_ps(hz, zero);
+    const __m128 fx = _mm_blendv_ps(nx, _mm_mul_ps(_mm_sub_ps(one, abs_ps(ny)), copysign1(nx)), below);
+    const __m128 fy = _mm_blendv_ps(ny, _mm_mul_ps(_mm_sub_ps(one, abs_ps(nx)), copysign1(ny)), below);
+    const __m128 wh = _mm_set1_ps(tex.wall_half_size());
+    const __m128 uw = _mm_mul_ps(_mm_add_ps(fx, one), wh), vw = _mm_mul_ps(_mm_add_ps(fy, one), wh);
+    _mm_storeu_ps(out->t + 4 * row, _mm_mul_ps(t, len));
+    _mm_storeu_ps(u + 4 * row, _mm_blendv_ps(uw, ug, ground));
+    _mm_storeu_ps(v + 4 * row, _mm_blendv_ps(vw, vg, ground));
+    const int hit_bits = _mm_movemask_ps(_mm_cmplt_ps(t, vinf));
+    const int ground_bits = _mm_movemask_ps(ground);
+    for (int j = 0; j < 4; ++j) {
+      out->has_point[4 * row + j] = (hit_bits >> j) & 1;
+      out->part[4 * row + j] = ((ground_bits >> j) & 1) ? DomePart::kGround : DomePart::kWall;
+    }
+  }
+#else
+  for (int i = 0; i < 16; ++i) {
+    out->has_point[i] = 0;
+    out->t[i] = inf;
+    const int x = std::min(x0 + i % kTile, rays.width - 1), y = std::min(y0 + i / kTile, rays.height - 1);
+    Eigen::Vector3f o, d;
+    rays.Ray(x, y, &o, &d);
+    // The nearest of the ground disk and the wall, either face (as for a traced ray).
+    float best = inf;
+    DomePart part = DomePart::kGround;
+    if (d.z() != 0.0f) {
+      const float t = -o.z() / d.z();
+      const float gx = o.x() + t * d.x(), gy = o.y() + t * d.y();
+      if (t > 0.0f && gx * gx + gy * gy <= rg2) best = t;
+    }
+    const Eigen::Vector3f oc(o.x(), o.y(), o.z() - cz);
+    const float b = oc.dot(d), disc = b * b - (oc.squaredNorm() - R2);
+    if (disc >= 0.0f) {
+      const float s = std::sqrt(disc);
+      for (float t : {-b - s, -b + s}) {
+        if (t > 0.0f && t < best && o.z() + t * d.z() >= 0.0f) {
+          best = t;
+          part = DomePart::kWall;
+          break;
+        }
+      }
+    }
+    if (!(best < inf)) continue;
+    out->has_point[i] = 1;
+    out->t[i] = best;
+    out->part[i] = part;
+    const Eigen::Vector3f p = o + best * d;
+    if (part == DomePart::kGround) {
+      tex.GroundCoord(p.x(), p.y(), &u[i], &v[i]);
+    } else {
+      tex.WallCoord(p, &u[i], &v[i]);
+    }
+  }
+#endif
+  // One texture level per part for the tile, from the largest step between neighbouring
+  // pixels on that part (4 x 4 pixels see about the same footprint); steps across the
+  // octahedral map's outer edge, where the coordinates jump, do not count.
+  // (Two running maxima in registers: an array indexed by part would put a store and a
+  // reload on every step's dependency chain.)
+  float f2_ground = 0.0f, f2_wall = 0.0f;
+  for (int i = 0; i < 16; ++i) {
+    const int right = i % kTile + 1 < kTile ? i + 1 : i, down = i + kTile < 16 ? i + kTile : i;
+    for (int n : {right, down}) {
+      const float du = u[n] - u[i], dv = v[n] - v[i];
+      float d2 = du * du + dv * dv;
+      const bool same = out->has_point[i] && out->has_point[n] && out->part[n] == out->part[i] && d2 < 64.0f * 64.0f;
+      d2 = same ? d2 : 0.0f;
+      const bool ground = out->part[i] == DomePart::kGround;
+      f2_ground = std::max(f2_ground, ground ? d2 : 0.0f);
+      f2_wall = std::max(f2_wall, ground ? 0.0f : d2);
+    }
+  }
+  const float f2[2] = {f2_ground, f2_wall};
+  const int levels[2] = {MipLevel(f2[0]), MipLevel(f2[1])};
+  for (int i = 0; i < 16; ++i) {
+    const int level = levels[static_cast<int>(out->part[i])];
+    out->level[i] = level;
+    const float scale = 16.0f / static_cast<float>(1 << level);
+    out->u[i] = RoundNonNegative(std::max(u[i], 0.0f) * scale);
+    out->v[i] = RoundNonNegative(std::max(v[i], 0.0f) * scale);
+  }
 }
 
 bool ViewCache::Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_from_v) const {

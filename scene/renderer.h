@@ -23,6 +23,7 @@
 #include "scene/dome_camera_map.h"
 #include "scene/depth_layers.h"
 #include "scene/dome_raster.h"
+#include "scene/dome_texture.h"
 #include "scene/embree_device.h"
 #include "scene/image_io.h"
 #include "scene/machine_model.h"
@@ -39,11 +40,18 @@ enum class RenderMode {
   kConventional,  // every camera that images the point, the arm smeared on the dome
 };
 enum class ArmStyle { kSolid, kGhost, kHidden };
+// Where a view's dome pixels take their colours from.
+enum class DomeSampling {
+  kCameras,  // straight from the camera images, per pixel (exact: one resampling)
+  kTexture,  // from the frame's dome texture (scene/dome_texture.h): blended once per frame and
+             // shared by every view; falls back to kCameras on a renderer built without one
+};
 
 struct RenderOptions {
   RenderMode mode = RenderMode::kProposed;
   ArmStyle arm = ArmStyle::kSolid;
   float ghost_opacity = 0.35f;
+  DomeSampling dome = DomeSampling::kCameras;
   // How the frame's RGB-D depth mesh is drawn, if it has one (scene/depth_layers.h); layers 0
   // leaves the dome's flat ground as the only ground.
   DepthLayerStyle depth;
@@ -57,18 +65,11 @@ struct RenderOptions {
 // shaded. With it a frame costs a mask lookup and one or two texture samples per pixel; only
 // tiles the moving links can cover are traced again. 40 bytes per pixel.
 struct ViewCache {
-  static constexpr int kMaxCandidates = 4;
-  static constexpr std::uint16_t kNoCamera = 0xF;
-  static constexpr std::uint32_t kNoHit = 0xFFFFFFFFu;
-  static constexpr float kIncidenceScale = 65535.0f / 3.2f;  // radians -> units
-
-  struct DomePixel {
-    std::uint32_t triangle = kNoHit;   // dome triangle, kNoHit where the ray leaves the dome
-    std::uint16_t cameras = 0xFFFF;    // candidate k's camera in nibble k, kNoCamera: none
-    std::uint8_t levels = 0;           // candidate k's mip level in bits 2k..2k+1
-    std::uint16_t incidence[kMaxCandidates];  // radians * kIncidenceScale
-    std::uint16_t uv[2 * kMaxCandidates];     // pixel in the camera, 1 / 2^uv_shift px
-  };
+  static constexpr int kMaxCandidates = DomeSampleRecord::kMaxCandidates;
+  static constexpr std::uint16_t kNoCamera = DomeSampleRecord::kNoCamera;
+  static constexpr std::uint32_t kNoHit = DomeSampleRecord::kNoHit;
+  static constexpr float kIncidenceScale = DomeSampleRecord::kIncidenceScale;
+  using DomePixel = DomeSampleRecord;  // kNoHit where the pixel's ray leaves the dome
 
   // The view it was built for, in the upper frame.
   Eigen::Matrix4d upper_from_view = Eigen::Matrix4d::Zero();
@@ -121,6 +122,16 @@ struct FrameState {
   // frame at this frame's swing (a mesh kept from an earlier frame has turned with the swing).
   std::shared_ptr<const DepthMeshFrame> depth;
   Eigen::Isometry3f upper_from_depth_mesh = Eigen::Isometry3f::Identity();
+  // The dome texture per render mode (proposed, conventional), blended on demand; null when
+  // the renderer has none.
+  std::unique_ptr<DomeTextureFrame> texture[2];
+};
+
+struct RendererOptions {
+  // Build the dome texture's records (scene/dome_texture.h): a second or two at start-up and
+  // about 140 MB for the default dome, paid once; DomeSampling::kTexture needs it.
+  bool dome_texture = false;
+  DomeTextureOptions texture;
 };
 
 class Renderer {
@@ -128,7 +139,8 @@ class Renderer {
   // Loads the machine, builds the dome and the dome-camera map. Long for big domes (about a
   // second per 100k vertices and camera); prints nothing, the caller reports progress.
   static absl::StatusOr<std::unique_ptr<Renderer>> Create(const Rig& rig,
-                                                          std::shared_ptr<EmbreeDevice> device);
+                                                          std::shared_ptr<EmbreeDevice> device,
+                                                          const RendererOptions& options = {});
 
   // `images[c]` belongs to rig camera c, RGB8, at the camera model's resolution or at one of
   // its halvings (1/2, 1/4; rounded up, as a JPEG decoder scales). Cameras whose bit is not in
@@ -154,14 +166,28 @@ class Renderer {
   const DomeMesh& dome() const { return dome_; }
   const DomeCameraMap& dome_camera_map() const { return map_; }
   RTCScene dome_scene() const { return dome_scene_.get(); }
+  // Null unless built with RendererOptions::dome_texture.
+  const DomeTextureLayout* dome_texture() const { return texture_.get(); }
 
  private:
   Renderer() = default;
-  // One ray per pixel; with `raster` the dome comes from it instead of being traced.
+  // One ray per pixel; with `raster` the dome comes from it instead of being traced, with
+  // `from_texture` from the analytic dome and the frame's texture.
   // `depth` (may be null) is the depth mesh drawn into this view.
   void RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view, const VirtualCamera& view,
                     const RenderOptions& options, const DepthLayerImage* depth, cv::Mat* rgb,
-                    const DomeRaster* raster = nullptr) const;
+                    const DomeRaster* raster = nullptr, bool from_texture = false) const;
+  // The dome texture's records: every texel's dome point mapped into the cameras.
+  void BuildTextureRecords();
+  // Blends one tile of the frame's texture for `mode` into `texels`.
+  void FillTextureTile(const FrameState& frame, RenderMode mode, DomePart part, int level, int tile,
+                       std::uint32_t* texels) const;
+  // Colour of a dome point from its record, by the frame's per-triangle masks (Eq. 4-6).
+  void ShadeRecord(const FrameState& frame, const CameraMask* tri_mask, const DomeSampleRecord& record, int to16,
+                   std::uint8_t* out) const;
+  struct TextureTile;
+  // The analytic dome under one tile's rays: distance and texture place per pixel.
+  void TextureDomeTile(const PixelRays& rays, int x0, int y0, TextureTile* out) const;
   void RenderCached(const FrameState& frame, const RenderOptions& options, const DepthLayerImage* depth,
                     ViewCache* cache, cv::Mat* rgb) const;
   // Reads cache->raster, which must hold this view's dome: a view gets its cache on its second
@@ -207,6 +233,7 @@ class Renderer {
   std::vector<Eigen::Isometry3d> neutral_upper_from_links_;  // exact for the fixed links
   std::vector<Eigen::AlignedBox3f> link_bounds_;            // visual mesh bounds, link frame
   std::vector<std::uint16_t> blend_lut_;
+  std::unique_ptr<DomeTextureLayout> texture_;
 };
 
 // Seed 000 Eq. 6: weight of the camera with the smaller incidence angle, given the difference

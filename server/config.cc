@@ -40,6 +40,12 @@ absl::Status Get(const std::filesystem::path& path, const YAML::Node& map, const
 
 }  // namespace
 
+absl::StatusOr<scene::DomeSampling> ParseDomeSampling(std::string_view name) {
+  if (name == "texture") return scene::DomeSampling::kTexture;
+  if (name == "cameras") return scene::DomeSampling::kCameras;
+  return absl::InvalidArgumentError(absl::StrCat("dome_sampling must be texture or cameras, got '", std::string(name), "'"));
+}
+
 absl::StatusOr<DaemonOptions> ReadDaemonConfig(const std::filesystem::path& path) {
   if (!std::filesystem::is_regular_file(path)) return absl::NotFoundError(absl::StrCat("config file not found: ", path.string()));
   YAML::Node root;
@@ -50,7 +56,7 @@ absl::StatusOr<DaemonOptions> ReadDaemonConfig(const std::filesystem::path& path
   }
   DaemonOptions options;
   if (root.IsNull()) return options;
-  if (auto s = CheckKeys(path, root, {"listen", "rig", "record", "limits", "stale_after_s", "decode_scale"}, "the config"); !s.ok()) return s;
+  if (auto s = CheckKeys(path, root, {"listen", "rig", "record", "limits", "stale_after_s", "decode_scale", "dome_sampling"}, "the config"); !s.ok()) return s;
   const std::filesystem::path dir = path.parent_path();
   std::string rig, record;
   if (auto s = Get(path, root, "listen", &options.listen); !s.ok()) return s;
@@ -60,6 +66,13 @@ absl::StatusOr<DaemonOptions> ReadDaemonConfig(const std::filesystem::path& path
   if (auto s = Get(path, root, "decode_scale", &options.decode_scale); !s.ok()) return s;
   if (options.decode_scale != 1 && options.decode_scale != 2 && options.decode_scale != 4) {
     return absl::InvalidArgumentError(absl::StrCat(Where(path, root["decode_scale"]), ": decode_scale must be 1, 2 or 4"));
+  }
+  std::string sampling;
+  if (auto s = Get(path, root, "dome_sampling", &sampling); !s.ok()) return s;
+  if (!sampling.empty()) {
+    auto parsed = ParseDomeSampling(sampling);
+    if (!parsed.ok()) return absl::InvalidArgumentError(absl::StrCat(Where(path, root["dome_sampling"]), ": ", parsed.status().message()));
+    options.dome_sampling = *parsed;
   }
   if (!rig.empty()) options.rig_path = std::filesystem::path(rig).is_absolute() ? std::filesystem::path(rig) : dir / rig;
   if (!record.empty()) options.record_path = std::filesystem::path(record).is_absolute() ? std::filesystem::path(record) : dir / record;

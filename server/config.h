@@ -12,9 +12,11 @@
 //     max_image_mb: 16              # one JPEG
 //   stale_after_s: 0.25             # a camera silent this long is reported stale
 //   decode_scale: 1                 # decode camera JPEGs at 1/1, 1/2 or 1/4 size
+//   dome_sampling: texture          # texture (shared per frame) or cameras (exact, per view)
 #pragma once
 
 #include <filesystem>
+#include <string_view>
 
 #include "absl/status/statusor.h"
 #include "server/daemon.h"
@@ -23,5 +25,7 @@ namespace excaview::server {
 
 // Errors name the file and line (InvalidArgument), or NotFound.
 absl::StatusOr<DaemonOptions> ReadDaemonConfig(const std::filesystem::path& path);
+// "texture" or "cameras" (DaemonOptions::dome_sampling).
+absl::StatusOr<scene::DomeSampling> ParseDomeSampling(std::string_view name);
 
 }  // namespace excaview::server

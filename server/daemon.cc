@@ -407,7 +407,9 @@ absl::Status Daemon::RenderFrame(const PreparedState& state, const ResolvedView&
   const std::int64_t now = NowUnixUs();
   const std::int64_t stale_us = static_cast<std::int64_t>(options_.stale_after_s * 1e6);
   const bool stale = !ingest_->connected() || now - ingest_->Latest()->received_unix_us > stale_us;
-  renderer_->Render(*state.frame, view.camera, view.options, &rgb, cache);
+  scene::RenderOptions options = view.options;
+  options.dome = options_.dome_sampling;
+  renderer_->Render(*state.frame, view.camera, options, &rgb, cache);
   if (stale) DrawStaleMark(&rgb);
   const auto t1 = std::chrono::steady_clock::now();
   std::vector<std::uint8_t> bytes;
@@ -497,7 +499,9 @@ absl::StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& optio
   if (!device.ok()) return device.status();
   d->device_ = *device;
   Log(LogLevel::kInfo, "daemon", {{"event", "loading rig"}, {"rig", options.rig_path.string()}});
-  auto renderer = scene::Renderer::Create(*rig, d->device_);
+  scene::RendererOptions renderer_options;
+  renderer_options.dome_texture = options.dome_sampling == scene::DomeSampling::kTexture;
+  auto renderer = scene::Renderer::Create(*rig, d->device_, renderer_options);
   if (!renderer.ok()) return renderer.status();
   d->renderer_ = *std::move(renderer);
   d->rig_proto_ = RigToProto(d->renderer_->rig(), d->renderer_->machine(), options.max_message_bytes, options.max_image_bytes);

@@ -46,6 +46,10 @@ struct DaemonOptions {
   // size and a third of that at 1/2; views then sample the halved image where they would
   // have sampled the full one, which shows only in views that magnify the camera images.
   int decode_scale = 1;
+  // Where views take the dome's colours from: the frame's dome texture, blended once per
+  // sensor frame and shared by every viewer (the default: a view costs a few times less), or
+  // the camera images per pixel (exact, one resampling fewer, every viewer pays for it).
+  scene::DomeSampling dome_sampling = scene::DomeSampling::kTexture;
 };
 
 class Daemon {

@@ -72,6 +72,7 @@ absl::StatusOr<FidelityReport> EvaluateFidelity(const Simulator& sim, const scen
   if (!view.ok()) return view.status();
   scene::RenderOptions conventional{scene::RenderMode::kConventional, scene::ArmStyle::kHidden};
   scene::RenderOptions judged{options.judged_mode, scene::ArmStyle::kHidden};
+  conventional.dome = judged.dome = options.dome;
   FidelityReport report;
   cv::Mat conv_clean, judged_clean;
   renderer.Render(**frame, *view, conventional, &report.conventional);

@@ -34,6 +34,8 @@ struct FidelityOptions {
   // The dome's ground is flat: where the true ground is a pit no dome method can restore it
   // (that is the RGB-D mesh's job), so pit pixels are left out of A unless this is false.
   bool exclude_pit = true;
+  // How the renders take the dome's colours (kTexture needs a renderer built with one).
+  scene::DomeSampling dome = scene::DomeSampling::kCameras;
 };
 
 struct FidelityReport {

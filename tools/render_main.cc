@@ -50,6 +50,9 @@ View:
 Rendering:
   --mode proposed|conventional   arm removal on (default) or off
   --arm solid|ghost|hidden       how the machine model is drawn (default solid)
+  --dome-sampling cameras|texture
+                             dome colours straight from the cameras per pixel (default,
+                             exact) or through the dome texture, as the daemon draws them
   --depth-layers LIST        how the RGB-D depth mesh is drawn: any of surface, wireframe,
                              points (comma-separated), or none (default surface,wireframe)
   --legend                   draw the height colour map's scale with the wireframe
@@ -109,7 +112,7 @@ absl::Status Run(int argc, char** argv) {
   auto parsed = CliArgs::Parse(argc, argv,
                                {"time", "truth", "save-cameras", "rig", "images", "joints", "view", "pose", "fov",
                                 "scale", "size", "mode", "arm", "o", "quality", "depth", "depth-colour",
-                                "depth-layers", "height-range", "export-mesh"},
+                                "depth-layers", "height-range", "export-mesh", "dome-sampling"},
                                {"sim", "sim-no-machine", "describe-site", "help", "h", "legend"});
   if (!parsed.ok()) return parsed.status();
   const CliArgs& args = *parsed;
@@ -141,6 +144,10 @@ absl::Status Run(int argc, char** argv) {
   else if (arm == "ghost") options.arm = scene::ArmStyle::kGhost;
   else if (arm == "hidden") options.arm = scene::ArmStyle::kHidden;
   else return absl::InvalidArgumentError(absl::StrCat("--arm: solid, ghost or hidden, got '", arm, "'"));
+  const std::string sampling = args.Get("dome-sampling", "cameras");
+  if (sampling == "cameras") options.dome = scene::DomeSampling::kCameras;
+  else if (sampling == "texture") options.dome = scene::DomeSampling::kTexture;
+  else return absl::InvalidArgumentError(absl::StrCat("--dome-sampling: cameras or texture, got '", sampling, "'"));
   options.depth.layers = 0;
   for (const std::string& layer : std::vector<std::string>(absl::StrSplit(args.Get("depth-layers", "surface,wireframe"), ','))) {
     if (layer == "surface") options.depth.layers |= scene::kDepthSurface;
@@ -228,7 +235,9 @@ absl::Status Run(int argc, char** argv) {
   }
   const Clock::time_point t1 = Clock::now();
   std::fprintf(stderr, "building dome (%d vertices) and camera map ...\n", rig->dome.target_vertices);
-  auto renderer = scene::Renderer::Create(*rig, *device);
+  scene::RendererOptions renderer_options;
+  renderer_options.dome_texture = options.dome == scene::DomeSampling::kTexture;
+  auto renderer = scene::Renderer::Create(*rig, *device, renderer_options);
   if (!renderer.ok()) return renderer.status();
   if (!use_sim) {
     auto parsed_angles = ParseJoints(args.Get("joints"), (*renderer)->machine());

@@ -33,6 +33,9 @@ constexpr char kUsage[] = R"(excaview-server: the excaview render daemon (gRPC, 
   --decode-scale N           decode camera JPEGs at 1/N size: 1 (default), 2 or 4. Four
                              2048 x 2048 cameras at 15 Hz need about two cores at 1/1 and a
                              third of that at 1/2 (docs/PERFORMANCE.md)
+  --dome-sampling S          texture (default): views sample the dome texture that each
+                             sensor frame blends once for every viewer; cameras: every view
+                             samples the camera images per pixel (exact, slower)
 
   --sim                      the built-in simulated excavator: replays a simulated digging
                              cycle into this daemon over the machine API, in a loop
@@ -48,7 +51,7 @@ Logs are JSON lines on stderr.
 )";
 
 absl::Status Run(int argc, char** argv) {
-  auto args = CliArgs::Parse(argc, argv, {"config", "rig", "listen", "record", "decode-scale", "sim-recording", "sim-rig", "cache-dir"},
+  auto args = CliArgs::Parse(argc, argv, {"config", "rig", "listen", "record", "decode-scale", "dome-sampling", "sim-recording", "sim-rig", "cache-dir"},
                              {"sim", "help"});
   if (!args.ok()) return args.status();
   if (args->Has("help")) {
@@ -67,6 +70,11 @@ absl::Status Run(int argc, char** argv) {
     const std::string n = args->Get("decode-scale");
     if (n != "1" && n != "2" && n != "4") return absl::InvalidArgumentError("--decode-scale must be 1, 2 or 4");
     options.decode_scale = std::stoi(n);
+  }
+  if (args->Has("dome-sampling")) {
+    auto sampling = server::ParseDomeSampling(args->Get("dome-sampling"));
+    if (!sampling.ok()) return absl::InvalidArgumentError(absl::StrCat("--", sampling.status().message()));
+    options.dome_sampling = *sampling;
   }
   const bool sim = args->Has("sim");
   if (!sim && (args->Has("sim-recording") || args->Has("sim-rig") || args->Has("cache-dir"))) {

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <string>
+#include <thread>
 
 #include "scene/image_io.h"
 
@@ -41,7 +42,8 @@ void Print(const char* what, double t, const FidelityReport& r) {
 constexpr double kTimes[] = {1.0, 4.0, 7.5, 10.0, 12.5, 15.5};
 
 // Sums the measures over kTimes in a 21 m x 21 m bird's-eye view.
-FidelityReport OverTheCycle(const Simulator& sim, const scene::Renderer& renderer, scene::RenderMode mode) {
+FidelityReport OverTheCycle(const Simulator& sim, const scene::Renderer& renderer, scene::RenderMode mode,
+                            scene::DomeSampling dome = scene::DomeSampling::kCameras) {
   FidelityReport total;
   for (double t : kTimes) {
     FidelityOptions options;
@@ -49,6 +51,7 @@ FidelityReport OverTheCycle(const Simulator& sim, const scene::Renderer& rendere
     options.size_px = 700;
     options.metres_per_pixel = 0.03;
     options.judged_mode = mode;
+    options.dome = dome;
     auto report = EvaluateFidelity(sim, renderer, options);
     EXPECT_TRUE(report.ok()) << report.status();
     if (!report.ok()) break;
@@ -66,6 +69,23 @@ TEST_F(FidelityTest, ArmRemovalRestoresWhatAnUnblockedCameraSees) {
   EXPECT_GT(total.recoverable_px, total.occluded_px / 4);
   EXPECT_GE(total.recovered_share_of_recoverable, 0.95);
   EXPECT_LT(total.remnant_share, 0.005);
+}
+
+// The same through the dome texture (the daemon's default): the frame's camera masks are
+// applied when its texels are blended.
+TEST_F(FidelityTest, ArmRemovalHoldsThroughTheDomeTexture) {
+  scene::RendererOptions with_texture;
+  with_texture.dome_texture = true;
+  auto textured = scene::Renderer::Create(*rig_, device_, with_texture);
+  ASSERT_TRUE(textured.ok()) << textured.status();
+  const FidelityReport total = OverTheCycle(*sim_, **textured, scene::RenderMode::kProposed, scene::DomeSampling::kTexture);
+  Print("proposed through the dome texture, all instants", 0.0, total);
+  EXPECT_GT(total.occluded_px, 5000);
+  EXPECT_GE(total.recovered_share_of_recoverable, 0.95);
+  EXPECT_LT(total.remnant_share, 0.005);
+  const FidelityReport off = OverTheCycle(*sim_, **textured, scene::RenderMode::kConventional, scene::DomeSampling::kTexture);
+  EXPECT_LT(off.recovered_share_of_recoverable, 0.5);
+  EXPECT_GT(off.remnant_share, 0.5);
 }
 
 TEST_F(FidelityTest, FailsWhenOcclusionHandlingIsOff) {
@@ -159,6 +179,70 @@ TEST_F(FidelityTest, MachineIsDrawnWhereTheTruthSeesIt) {
     EXPECT_GT(iou, 0.97) << preset;
     EXPECT_GT(ghost_between, drawn * 99 / 100) << preset;
   }
+}
+
+// The dome texture is a resampling of what the cameras show: views through it look like
+// views straight from the cameras (a little softer), in every mode and arm style, and renders
+// that blend the same frame's tiles concurrently get what one render alone gets.
+TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
+  scene::RendererOptions with_texture;
+  with_texture.dome_texture = true;
+  auto textured = scene::Renderer::Create(*rig_, device_, with_texture);
+  ASSERT_TRUE(textured.ok()) << textured.status();
+  const scene::JointAngles angles = DiggingCycle::At(7.5);
+  auto images = sim_->RenderCameras(angles);
+  ASSERT_TRUE(images.ok());
+  auto frame = (*textured)->PrepareFrame(angles, *images);
+  ASSERT_TRUE(frame.ok());
+  const char* presets[] = {"rear", "birdseye", "front-high", "operator"};
+  for (const char* preset : presets) {
+    auto view = scene::ViewPreset(preset, 400, 240, 0.05);
+    ASSERT_TRUE(view.ok());
+    for (auto mode : {scene::RenderMode::kProposed, scene::RenderMode::kConventional}) {
+      for (auto arm : {scene::ArmStyle::kSolid, scene::ArmStyle::kGhost}) {
+        scene::RenderOptions options{mode, arm};
+        cv::Mat cameras, texture, diff, gc, gt, ncc;
+        (*textured)->Render(**frame, *view, options, &cameras);
+        options.dome = scene::DomeSampling::kTexture;
+        (*textured)->Render(**frame, *view, options, &texture);
+        cv::absdiff(cameras, texture, diff);
+        cv::cvtColor(cameras, gc, cv::COLOR_RGB2GRAY);
+        cv::cvtColor(texture, gt, cv::COLOR_RGB2GRAY);
+        cv::matchTemplate(gc, gt, ncc, cv::TM_CCOEFF_NORMED);
+        const double mean = cv::mean(diff.reshape(1))[0];
+        std::printf("%s %s: texture vs cameras mean difference %.2f levels, NCC %.4f\n", preset,
+                    mode == scene::RenderMode::kProposed ? "proposed" : "conventional", mean, ncc.at<float>(0, 0));
+        EXPECT_LT(mean, 3.0) << preset;
+        EXPECT_GT(ncc.at<float>(0, 0), 0.97) << preset;
+      }
+    }
+  }
+  EXPECT_GT((*frame)->texture[0]->tiles_filled(), 0);
+  EXPECT_GT((*frame)->texture[1]->tiles_filled(), 0);  // each mode blends its own texture
+
+  // Four renders at once on a fresh frame, each view twice (the second reads what the others
+  // blended), against one render at a time on another fresh frame.
+  auto concurrent = (*textured)->PrepareFrame(angles, *images);
+  auto alone = (*textured)->PrepareFrame(angles, *images);
+  ASSERT_TRUE(concurrent.ok() && alone.ok());
+  scene::RenderOptions options;
+  options.dome = scene::DomeSampling::kTexture;
+  cv::Mat together[4];
+  std::vector<std::thread> threads;
+  for (int i = 0; i < 4; ++i) {
+    threads.emplace_back([&, i] {
+      auto view = scene::ViewPreset(presets[i], 400, 240, 0.05);
+      for (int k = 0; k < 2; ++k) (*textured)->Render(**concurrent, *view, options, &together[i]);
+    });
+  }
+  for (auto& t : threads) t.join();
+  for (int i = 0; i < 4; ++i) {
+    cv::Mat one, diff;
+    (*textured)->Render(**alone, *scene::ViewPreset(presets[i], 400, 240, 0.05), options, &one);
+    cv::absdiff(one, together[i], diff);
+    EXPECT_EQ(cv::countNonZero(diff.reshape(1)), 0) << presets[i];
+  }
+  EXPECT_EQ((*concurrent)->texture[0]->tiles_filled(), (*alone)->texture[0]->tiles_filled());
 }
 
 // A viewer's cache of dome hits and camera projections changes nothing but the speed: the

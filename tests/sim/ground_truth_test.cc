@@ -28,14 +28,21 @@ TEST_F(GroundTruthTest, FlatGroundMatchesTheTruth) {
   EXPECT_GE(report->ncc, 0.98);
 }
 
-TEST_F(GroundTruthTest, ClothCornersLandWithinAPixelOfTheirTruePlace) {
-  const ClothSpec& cloth = sim_->site().spec().cloth;
+struct ClothCorners {
+  size_t found = 0, expected = 0;
+  double mean_px = 0.0, worst_px = 0.0;
+};
+
+// The cloth's inner corners found in a 1 cm/px top view of it, against their true place.
+void MeasureClothCorners(const Simulator& sim, const scene::Renderer& renderer, scene::DomeSampling dome,
+                         ClothCorners* out) {
+  const ClothSpec& cloth = sim.site().spec().cloth;
   const double t = 4.0;
   const scene::JointAngles angles = DiggingCycle::At(t);
   ASSERT_NEAR(angles.at("swing_joint"), 0.0, 1e-12);  // upper == base: the cloth is where it was laid
-  auto images = sim_->RenderCameras(angles);
+  auto images = sim.RenderCameras(angles);
   ASSERT_TRUE(images.ok());
-  auto frame = renderer_->PrepareFrame(angles, *images);
+  auto frame = renderer.PrepareFrame(angles, *images);
   ASSERT_TRUE(frame.ok());
 
   // An orthographic top view at 1 cm per pixel centred on the cloth.
@@ -43,10 +50,13 @@ TEST_F(GroundTruthTest, ClothCornersLandWithinAPixelOfTheirTruePlace) {
   ASSERT_TRUE(view.ok());
   view->parent_from_view.translation() = Eigen::Vector3d(cloth.center.x(), cloth.center.y(), 12.0);
   cv::Mat rgb, gray;
-  renderer_->Render(**frame, *view, {scene::RenderMode::kProposed, scene::ArmStyle::kHidden}, &rgb);
+  scene::RenderOptions options{scene::RenderMode::kProposed, scene::ArmStyle::kHidden};
+  options.dome = dome;
+  renderer.Render(**frame, *view, options, &rgb);
   cv::cvtColor(rgb, gray, cv::COLOR_RGB2GRAY);
 
   const cv::Size pattern(cloth.cols - 1, cloth.rows - 1);
+  out->expected = static_cast<size_t>(pattern.area());
   std::vector<cv::Point2f> corners;
   ASSERT_TRUE(cv::findChessboardCorners(gray, pattern, corners, cv::CALIB_CB_ADAPTIVE_THRESH));
   cv::cornerSubPix(gray, corners, cv::Size(5, 5), cv::Size(-1, -1),
@@ -71,10 +81,47 @@ TEST_F(GroundTruthTest, ClothCornersLandWithinAPixelOfTheirTruePlace) {
     worst = std::max(worst, best);
     sum += best;
   }
-  std::printf("cloth corners: %zu found, mean error %.3f px, worst %.3f px at 1 cm/px\n", corners.size(),
-              sum / corners.size(), worst);
-  EXPECT_EQ(corners.size(), static_cast<size_t>(pattern.area()));
-  EXPECT_LT(worst, 1.0);
+  out->found = corners.size();
+  out->mean_px = corners.empty() ? 0.0 : sum / corners.size();
+  out->worst_px = worst;
+  std::printf("cloth corners (%s): %zu found, mean error %.3f px, worst %.3f px at 1 cm/px\n",
+              dome == scene::DomeSampling::kTexture ? "dome texture" : "cameras", corners.size(), out->mean_px, worst);
+}
+
+TEST_F(GroundTruthTest, ClothCornersLandWithinAPixelOfTheirTruePlace) {
+  ClothCorners c;
+  MeasureClothCorners(*sim_, *renderer_, scene::DomeSampling::kCameras, &c);
+  EXPECT_EQ(c.found, c.expected);
+  EXPECT_LT(c.worst_px, 1.0);
+}
+
+// The daemon's default: the dome texture, blended once per frame, resamples the cameras once
+// more. The same targets hold through it.
+TEST_F(GroundTruthTest, TheDomeTextureKeepsTheGroundAndTheClothInPlace) {
+  scene::RendererOptions with_texture;
+  with_texture.dome_texture = true;
+  auto textured = scene::Renderer::Create(*rig_, device_, with_texture);
+  ASSERT_TRUE(textured.ok()) << textured.status();
+  FidelityOptions options;
+  options.time_s = 4.0;
+  options.size_px = 400;
+  options.metres_per_pixel = 0.02;
+  options.dome = scene::DomeSampling::kTexture;
+  auto report = EvaluateFidelity(*sim_, **textured, options);
+  ASSERT_TRUE(report.ok()) << report.status();
+  std::printf("dome texture: NCC %.4f over %ld px\n", report->ncc, report->ncc_px);
+  EXPECT_GT(report->ncc_px, 30000);
+  EXPECT_GE(report->ncc, 0.98);
+
+  ClothCorners c;
+  MeasureClothCorners(*sim_, **textured, scene::DomeSampling::kTexture, &c);
+  EXPECT_EQ(c.found, c.expected);
+  EXPECT_LT(c.worst_px, 1.0);
+  // Without a texture the renderer falls back to the cameras: the same numbers as above.
+  ClothCorners fallback;
+  MeasureClothCorners(*sim_, *renderer_, scene::DomeSampling::kTexture, &fallback);
+  EXPECT_EQ(fallback.found, fallback.expected);
+  EXPECT_LT(fallback.worst_px, 1.0);
 }
 
 TEST(SimulatedRig, ShippedRigFilesMatchTheGenerator) {
