@@ -73,7 +73,9 @@ absl::Status Run(int argc, char** argv) {
   }
   if (args->Has("dome-sampling")) {
     auto sampling = server::ParseDomeSampling(args->Get("dome-sampling"));
-    if (!sampling.ok()) return absl::InvalidArgumentError(absl::StrCat("--", sampling.status().message()));
+    if (!sampling.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat("--dome-sampling: texture or cameras, got '", args->Get("dome-sampling"), "'"));
+    }
     options.dome_sampling = *sampling;
   }
   const bool sim = args->Has("sim");

@@ -15,6 +15,7 @@ rig="$assets/sim_rig/rig_512.yaml"
 expect_error "unknown view preset 'sideways'" --sim --rig "$rig" --view sideways
 expect_error "expected WxH" --sim --rig "$rig" --size 12
 expect_error "view size 5000x10" --sim --rig "$rig" --size 5000x10
+expect_error "--dome-sampling: cameras or texture, got 'mesh'" --sim --rig "$rig" --dome-sampling mesh
 expect_error "--time needs --sim" --rig "$rig" --time 3
 expect_error "unknown option '--colour'" --sim --colour red
 expect_error "--mode: proposed or conventional" --sim --rig "$rig" --mode magic
@@ -49,6 +50,12 @@ cp "$tmp/cams/front.jpg" "$tmp/small.jpg"
 expect_error "calibration expects 512x512" --rig "$rig" --images "$tmp/small.jpg,$tmp/cams/rear.jpg,$tmp/cams/left.jpg,$tmp/cams/right.jpg" --view rear
 printf 'not a jpeg' > "$tmp/bad.jpg"
 expect_error "bad.jpg" --rig "$rig" --images "$tmp/bad.jpg,$tmp/cams/rear.jpg,$tmp/cams/left.jpg,$tmp/cams/right.jpg" --view rear
+
+# The daemon's dome texture from the command line: the same view, a resampling apart.
+if ! "$render" --rig "$rig" --images "$images" --joints "$joints" --view rear --size 320x180 --dome-sampling texture \
+     -o "$tmp/rear_texture.png" 2>/dev/null || [ ! -s "$tmp/rear_texture.png" ]; then
+  echo "FAIL: rendering through the dome texture"; failures=$((failures + 1))
+fi
 
 if "$render" --describe-site | python3 -c 'import json,sys; d=json.load(sys.stdin); assert d["cloth"]["rows"] == 6' 2>/dev/null; then :; else
   echo "FAIL: --describe-site is not the expected JSON"; failures=$((failures + 1))

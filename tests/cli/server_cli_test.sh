@@ -23,6 +23,9 @@ expect_rc 2 "need --sim" "$server" --rig "$rig" --sim-rig "$rig"
 expect_rc 2 "--decode-scale must be 1, 2 or 4" "$server" --rig "$rig" --decode-scale 3
 printf 'decode_scale: 8\n' > "$tmp/scale.yaml"
 expect_rc 2 "scale.yaml:1: decode_scale must be 1, 2 or 4" "$server" --config "$tmp/scale.yaml"
+printf 'dome_sampling: mesh\n' > "$tmp/sampling.yaml"
+expect_rc 2 "sampling.yaml:1: dome_sampling must be texture or cameras, got 'mesh'" "$server" --config "$tmp/sampling.yaml"
+expect_rc 2 "--dome-sampling: texture or cameras, got 'pixels'" "$server" --rig "$rig" --dome-sampling pixels
 expect_rc 2 "unknown option '--colour'" "$server" --sim --colour red
 expect_rc 1 "cannot listen on 192.0.2.1:50999" "$server" --rig "$rig" --listen 192.0.2.1:50999
 expect_rc 2 "give --snapshot FILE or --record DIR" env -u DISPLAY "$view"
