@@ -197,11 +197,11 @@ void MarkSphereTiles(const std::vector<BoundingSphere>& spheres, const VirtualCa
 // The ray (origin `o`, unit direction `d`) against dome triangle `tri`'s plane: distance and
 // Embree's barycentric coordinates (hit = (1 - u - v) p0 + u p1 + v p2), clamped into the
 // triangle for rays that graze its edge. False for a ray parallel to it.
-bool HitTriangle(const DomeMesh& dome, std::uint32_t tri, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float* t,
-                 float* u, float* v) {
-  const std::uint32_t* corner = &dome.indices[3 * static_cast<size_t>(tri)];
-  const Eigen::Vector3f& p0 = dome.positions[corner[0]];
-  const Eigen::Vector3f e1 = dome.positions[corner[1]] - p0, e2 = dome.positions[corner[2]] - p0;
+bool HitMeshTriangle(const Eigen::Vector3f* positions, const std::uint32_t* indices, std::uint32_t tri,
+                     const Eigen::Vector3f& o, const Eigen::Vector3f& d, float* t, float* u, float* v) {
+  const std::uint32_t* corner = &indices[3 * static_cast<size_t>(tri)];
+  const Eigen::Vector3f& p0 = positions[corner[0]];
+  const Eigen::Vector3f e1 = positions[corner[1]] - p0, e2 = positions[corner[2]] - p0;
   const Eigen::Vector3f pvec = d.cross(e2);
   const float det = e1.dot(pvec);
   if (std::abs(det) < 1e-12f) return false;
@@ -215,6 +215,10 @@ bool HitTriangle(const DomeMesh& dome, std::uint32_t tri, const Eigen::Vector3f&
   *u = bu;
   *v = bv;
   return true;
+}
+bool HitTriangle(const DomeMesh& dome, std::uint32_t tri, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float* t,
+                 float* u, float* v) {
+  return HitMeshTriangle(dome.positions.data(), dome.indices.data(), tri, o, d, t, u, v);
 }
 
 }  // namespace
@@ -288,6 +292,16 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
     r->blend_lut_.push_back(static_cast<std::uint16_t>(std::lround(alpha * 256.0f)));
   }
   if (options.dome_texture) {
+    std::uint32_t vertices = 0, triangles = 0;
+    for (const MachineLink& link : r->machine_->links()) {
+      r->machine_first_vertex_.push_back(vertices);
+      r->machine_first_triangle_.push_back(triangles);
+      for (std::uint32_t i : link.visual.indices) r->machine_indices_.push_back(vertices + i);
+      vertices += static_cast<std::uint32_t>(link.visual.positions.size());
+      triangles += static_cast<std::uint32_t>(link.visual.num_triangles());
+    }
+    r->machine_first_vertex_.push_back(vertices);
+    r->machine_first_triangle_.push_back(triangles);
     auto layout = DomeTextureLayout::Create(r->dome_.options, options.texture);
     if (!layout.ok()) return layout.status();
     r->texture_ = std::make_unique<DomeTextureLayout>(std::move(*layout));
@@ -363,6 +377,12 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const J
   });
   if (texture_) {
     for (auto& t : frame->texture) t = std::make_unique<DomeTextureFrame>(*texture_);
+    frame->machine_positions.resize(machine_first_vertex_.back());
+    for (size_t l = 0; l < machine_->links().size(); ++l) {
+      const Eigen::Isometry3f upper_from_link = frame->upper_from_links[l].cast<float>();
+      const std::vector<Eigen::Vector3f>& p = machine_->links()[l].visual.positions;
+      for (size_t i = 0; i < p.size(); ++i) frame->machine_positions[machine_first_vertex_[l] + i] = upper_from_link * p[i];
+    }
   }
   if (depth && depth->geometry) {
     frame->upper_from_depth_mesh = depth->mesh.UpperNowFromMesh(frame->swing_rad).cast<float>();
@@ -394,8 +414,19 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     }
   };
   if (options.dome == DomeSampling::kTexture && frame.texture[static_cast<int>(options.mode)]) {
-    // Shared by every view of the frame: no per-view dome state to build or keep.
-    RenderDirect(frame, upper_from_view, view, options, depth, rgb, nullptr, /*from_texture=*/true);
+    // Shared by every view of the frame: no per-view dome state to build or keep. The machine
+    // (tens of thousands of triangles, most of them large in a view) is rasterised: cheaper
+    // than tracing its pixels, whose rays mostly miss it inside its bounding boxes.
+    DomeRaster offline_raster;
+    DomeRaster* machine_raster = nullptr;
+    if (options.arm != ArmStyle::kHidden && !machine_indices_.empty()) {
+      machine_raster = cache ? &cache->raster : &offline_raster;
+      machine_raster->Draw(frame.machine_positions, machine_indices_, view, upper_from_view.inverse().cast<float>());
+      // The raster now holds the machine, not the dome: a later frame sampled from the
+      // cameras must not take it for its view's dome.
+      if (cache) cache->last_view_size = Eigen::Vector2i::Zero();
+    }
+    RenderDirect(frame, upper_from_view, view, options, depth, rgb, nullptr, /*from_texture=*/true, machine_raster);
     finish();
     return;
   }
@@ -428,10 +459,10 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
   finish();
 }
 
-Eigen::Vector3f Renderer::ShadeMachine(int link, const Eigen::Isometry3d& upper_from_link, unsigned prim, float u,
-                                       float v, const Eigen::Vector3f& ng_link, const Eigen::Vector3f& d) const {
+Eigen::Vector3f Renderer::ShadeMachineUpper(int link, unsigned prim, float u, float v, const Eigen::Vector3f& n_upper,
+                                            const Eigen::Vector3f& d) const {
   const Eigen::Vector3f albedo = machine_->links()[link].visual.AlbedoAt(prim, u, v);
-  const Eigen::Vector3f n = (upper_from_link.linear().cast<float>() * ng_link).normalized();
+  const Eigen::Vector3f n = n_upper.normalized();
   // Headlight plus a fixed sun: enough shape cues without pretending to be a lighting model.
   const Eigen::Vector3f sun = Eigen::Vector3f(0.3f, 0.2f, 0.93f).normalized();
   const float shade = 0.35f + 0.4f * std::abs(n.dot(d)) + 0.25f * std::abs(n.dot(sun));
@@ -556,7 +587,8 @@ void Renderer::RasterDomeTile(const DomeRaster& raster, const PixelRays& rays, i
 
 void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view,
                             const VirtualCamera& view, const RenderOptions& options, const DepthLayerImage* depth,
-                            cv::Mat* rgb, const DomeRaster* raster, bool from_texture) const {
+                            cv::Mat* rgb, const DomeRaster* raster, bool from_texture,
+                            const DomeRaster* machine_raster) const {
   const PixelRays rays(view, upper_from_view);
   const DomeTextureFrame* texture = from_texture ? frame.texture[static_cast<int>(options.mode)].get() : nullptr;
   const CameraMask* tri_mask = AllowedCameras(frame, options.mode);
@@ -612,8 +644,17 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
       for (int tx = 0; tx < tiles_x; ++tx) {
         const int x0 = tx * kTile, y0 = ty * kTile;
+        bool machine_tile = false;
+        if (machine_raster != nullptr) {
+          for (int i = 0; i < 16 && !machine_tile; ++i) {
+            const int x = x0 + i % kTile, y = y0 + i / kTile;
+            machine_tile = x < view.width && y < view.height && machine_raster->TriangleAt(x, y) != DomeRaster::kNoTriangle;
+          }
+        } else {
+          machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
+        }
         if (texture != nullptr) {
-          TextureDomeTile(rays, x0, y0, &tex);
+          TextureDomeTile(rays, x0, y0, machine_tile, &tex);
           std::copy(tex.t, tex.t + 16, dome.t);
         } else if (raster != nullptr) {
           RasterDomeTile(*raster, rays, x0, y0, &dome);
@@ -681,7 +722,8 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
           CompositeDepthLayer(over, out);
         };
 
-        const bool machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
+        bool has_machine[16] = {};
+        Eigen::Vector3f machine[16];
         if (machine_tile) {
           // Only machine hits in front of the dome and the depth mesh count.
           float tfar[16];
@@ -692,24 +734,52 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
               tfar[i] = std::min(tfar[i], depth->distance(static_cast<size_t>(y) * view.width + x));
             }
           }
-          packet.Fill(rays, x0, y0, tfar);
-          rtcInitIntersectContext(&context);
-          rtcIntersect16(packet.valid, frame.machine_scene.get(), &context, &packet.rh);
+          if (machine_raster != nullptr) {
+            // The raster named the nearest machine triangle at the pixel's centre; the pixel's
+            // ray on that triangle gives what a traced ray would have hit.
+            for (int i = 0; i < 16; ++i) {
+              const int x = x0 + i % kTile, y = y0 + i / kTile;
+              if (x >= view.width || y >= view.height) continue;
+              const std::uint32_t tri = machine_raster->TriangleAt(x, y);
+              if (tri == DomeRaster::kNoTriangle) continue;
+              Eigen::Vector3f o, d;
+              rays.Ray(x, y, &o, &d);
+              float t, bu, bv;
+              if (!HitMeshTriangle(frame.machine_positions.data(), machine_indices_.data(), tri, o, d, &t, &bu, &bv) ||
+                  !(t < tfar[i]))
+                continue;
+              const int link = static_cast<int>(std::upper_bound(machine_first_triangle_.begin(), machine_first_triangle_.end(), tri) -
+                                                machine_first_triangle_.begin()) - 1;
+              const std::uint32_t* corner = &machine_indices_[3 * static_cast<size_t>(tri)];
+              const Eigen::Vector3f& p0 = frame.machine_positions[corner[0]];
+              const Eigen::Vector3f n = (frame.machine_positions[corner[1]] - p0).cross(frame.machine_positions[corner[2]] - p0);
+              machine[i] = ShadeMachineUpper(link, tri - machine_first_triangle_[link], bu, bv, n, d);
+              has_machine[i] = true;
+            }
+          } else {
+            packet.Fill(rays, x0, y0, tfar);
+            rtcInitIntersectContext(&context);
+            rtcIntersect16(packet.valid, frame.machine_scene.get(), &context, &packet.rh);
+            const RTCHit16& hit = packet.rh.hit;
+            for (int i = 0; i < 16; ++i) {
+              if (!packet.valid[i] || hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) continue;
+              const int link = frame.machine_instance_link[hit.instID[0][i]];
+              machine[i] = ShadeMachine(link, frame.upper_from_links[link], hit.primID[i], hit.u[i], hit.v[i],
+                                        {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i]);
+              has_machine[i] = true;
+            }
+          }
         }
-        const RTCHit16& hit = packet.rh.hit;
         for (int i = 0; i < 16; ++i) {
           // The view's edge, not packet.valid: a rasterised tile without the machine fills no
           // packet.
           if (x0 + i % kTile >= view.width || y0 + i / kTile >= view.height) continue;
           std::uint8_t* out = rgb->ptr<std::uint8_t>(y0 + i / kTile) + 3 * (x0 + i % kTile);
-          if (!machine_tile || hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) {
+          if (!has_machine[i]) {
             shade_background(i, out);
             continue;
           }
-          const int link = frame.machine_instance_link[hit.instID[0][i]];
-          const Eigen::Vector3f machine = ShadeMachine(link, frame.upper_from_links[link], hit.primID[i], hit.u[i], hit.v[i],
-                                                       {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i]);
-          StoreRgb(machine, out);
+          StoreRgb(machine[i], out);
           if (options.arm == ArmStyle::kGhost) {
             std::uint8_t behind[3];
             shade_background(i, behind);
@@ -967,27 +1037,27 @@ void Renderer::FillTextureTile(const FrameState& frame, RenderMode mode, DomePar
   }
 }
 
-void Renderer::TextureDomeTile(const PixelRays& rays, int x0, int y0, TextureTile* out) const {
+void Renderer::TextureDomeTile(const PixelRays& rays, int x0, int y0, bool exact_distance, TextureTile* out) const {
   const DomeTextureLayout& tex = *texture_;
   const float rg2 = tex.ground_radius() * tex.ground_radius();
   const float cz = tex.wall_centre_z(), R2 = tex.wall_radius() * tex.wall_radius();
   const float inf = std::numeric_limits<float>::infinity();
   float u[16] = {}, v[16] = {};
 #if defined(__SSSE3__) && defined(__SSE4_1__)
-  // One tile row (4 pixels) per vector, without branches: both surfaces and both texture
-  // maps are evaluated for every pixel and the nearer hit selected.
+  // Four pixels per vector, without branches: both surfaces and both texture maps are
+  // evaluated for every pixel and the nearer hit selected. The directions stay unnormalised
+  // (hit points do not need it); the distance along the unit ray comes from their length.
   const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.0f), vinf = _mm_set1_ps(inf);
   const __m128 sign_bit = _mm_set1_ps(-0.0f);
   auto abs_ps = [&](__m128 a) { return _mm_andnot_ps(sign_bit, a); };
   auto copysign1 = [&](__m128 a) { return _mm_or_ps(one, _mm_and_ps(sign_bit, a)); };  // +-1 by a's sign
   const Eigen::Matrix3f& R = rays.rot;
-  const __m128 px = _mm_add_ps(_mm_set1_ps(static_cast<float>(x0) + 0.5f - rays.cx), _mm_setr_ps(0, 1, 2, 3));
-  // The chain of divisions and square roots per pixel is what limits this loop; the
-  // directions stay unnormalised (hit points do not need it) and the distance along the unit
-  // ray comes from the direction's length, off that chain.
-#pragma GCC unroll 4
-  for (int row = 0; row < kTile; ++row) {
-    const __m128 py = _mm_set1_ps(static_cast<float>(y0 + row) + 0.5f - rays.cy);
+  struct Lanes {
+    __m128 t, u, v;
+    int hit, ground, octant[3];  // movemasks: hit, on the ground, signs of the wall point
+  };
+  // (px, py): pixel positions relative to the view's centre.
+  auto eval = [&](__m128 px, __m128 py) {
     __m128 ox, oy, oz, dx, dy, dz, len;
     auto lin = [&](int r, __m128 a, __m128 b, __m128 c) {
       return _mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_set1_ps(R(r, 0)), a), _mm_mul_ps(_mm_set1_ps(R(r, 1)), b)),
@@ -1013,8 +1083,8 @@ void Renderer::TextureDomeTile(const PixelRays& rays, int x0, int y0, TextureTil
     const __m128 on_ground = _mm_and_ps(_mm_cmpgt_ps(tg, zero),
                                         _mm_cmple_ps(_mm_add_ps(_mm_mul_ps(gx, gx), _mm_mul_ps(gy, gy)), _mm_set1_ps(rg2)));
     const __m128 t_ground = _mm_blendv_ps(vinf, tg, on_ground);
-    // Wall sphere: the nearer root above the ground, else the farther.
-    // |o + t D - c|^2 = R^2 with a = |D|^2: t = (-b -+ sqrt(b^2 - a q)) / a.
+    // Wall sphere, |o + t D - c|^2 = R^2 with a = |D|^2: t = (-b -+ sqrt(b^2 - a q)) / a; the
+    // nearer root above the ground, else the farther.
     const __m128 ocz = _mm_sub_ps(oz, _mm_set1_ps(cz));
     const __m128 a2 = _mm_mul_ps(len, len), inv_a2 = _mm_div_ps(one, a2);
     const __m128 b = _mm_add_ps(_mm_add_ps(_mm_mul_ps(ox, dx), _mm_mul_ps(oy, dy)), _mm_mul_ps(ocz, dz));
@@ -1051,14 +1121,70 @@ void Renderer::TextureDomeTile(const PixelRays& rays, int x0, int y0, TextureTil
     const __m128 fy = _mm_blendv_ps(ny, _mm_mul_ps(_mm_sub_ps(one, abs_ps(nx)), copysign1(ny)), below);
     const __m128 wh = _mm_set1_ps(tex.wall_half_size());
     const __m128 uw = _mm_mul_ps(_mm_add_ps(fx, one), wh), vw = _mm_mul_ps(_mm_add_ps(fy, one), wh);
-    _mm_storeu_ps(out->t + 4 * row, _mm_mul_ps(t, len));
-    _mm_storeu_ps(u + 4 * row, _mm_blendv_ps(uw, ug, ground));
-    _mm_storeu_ps(v + 4 * row, _mm_blendv_ps(vw, vg, ground));
-    const int hit_bits = _mm_movemask_ps(_mm_cmplt_ps(t, vinf));
-    const int ground_bits = _mm_movemask_ps(ground);
-    for (int j = 0; j < 4; ++j) {
-      out->has_point[4 * row + j] = (hit_bits >> j) & 1;
-      out->part[4 * row + j] = ((ground_bits >> j) & 1) ? DomePart::kGround : DomePart::kWall;
+    Lanes l;
+    l.t = _mm_mul_ps(t, len);
+    l.u = _mm_blendv_ps(uw, ug, ground);
+    l.v = _mm_blendv_ps(vw, vg, ground);
+    l.hit = _mm_movemask_ps(_mm_cmplt_ps(t, vinf));
+    l.ground = _mm_movemask_ps(ground);
+    l.octant[0] = _mm_movemask_ps(hx);
+    l.octant[1] = _mm_movemask_ps(hy);
+    l.octant[2] = _mm_movemask_ps(hz);
+    return l;
+  };
+  const float fx0 = static_cast<float>(x0) + 0.5f - rays.cx, fy0 = static_cast<float>(y0) + 0.5f - rays.cy;
+  bool done = false;
+  if (!exact_distance) {
+    // Most tiles see one smooth piece of the dome: the exact coordinates at the four corner
+    // pixels, interpolated in between, are then within a small fraction of a texel. A tile
+    // qualifies when all corners hit the same part (and, on the wall, the same octant of the
+    // octahedral map, whose coordinates kink at octant borders) and their distances differ by
+    // less than 30 %: the view-to-dome map is then close to affine across it (the error of
+    // interpolating a projective map grows with the square of the relative depth change).
+    const Lanes c = eval(_mm_add_ps(_mm_set1_ps(fx0), _mm_setr_ps(0, 3, 0, 3)),
+                         _mm_add_ps(_mm_set1_ps(fy0), _mm_setr_ps(0, 0, 3, 3)));
+    const bool same_part = c.ground == 0 || c.ground == 0xF;
+    const bool same_octant = c.ground == 0xF || ((c.octant[0] == 0 || c.octant[0] == 0xF) &&
+                                                 (c.octant[1] == 0 || c.octant[1] == 0xF) &&
+                                                 (c.octant[2] == 0 || c.octant[2] == 0xF));
+    alignas(16) float ct[4], cu[4], cv[4];
+    _mm_store_ps(ct, c.t);
+    _mm_store_ps(cu, c.u);
+    _mm_store_ps(cv, c.v);
+    const float t_min = std::min(std::min(ct[0], ct[1]), std::min(ct[2], ct[3]));
+    const float t_max = std::max(std::max(ct[0], ct[1]), std::max(ct[2], ct[3]));
+    if (c.hit == 0xF && same_part && same_octant && t_max < 1.3f * t_min) {
+      const DomePart part = c.ground == 0xF ? DomePart::kGround : DomePart::kWall;
+      const __m128 wx = _mm_setr_ps(0.0f, 1.0f / 3, 2.0f / 3, 1.0f);
+      for (int row = 0; row < kTile; ++row) {
+        const float wy = static_cast<float>(row) / 3.0f;
+        auto lerp_row = [&](const float* corner) {
+          const float left = corner[0] + (corner[2] - corner[0]) * wy, right = corner[1] + (corner[3] - corner[1]) * wy;
+          return _mm_add_ps(_mm_set1_ps(left), _mm_mul_ps(_mm_set1_ps(right - left), wx));
+        };
+        _mm_storeu_ps(out->t + 4 * row, lerp_row(ct));
+        _mm_storeu_ps(u + 4 * row, lerp_row(cu));
+        _mm_storeu_ps(v + 4 * row, lerp_row(cv));
+      }
+      for (int i = 0; i < 16; ++i) {
+        out->has_point[i] = 1;
+        out->part[i] = part;
+      }
+      done = true;
+    }
+  }
+  if (!done) {
+    const __m128 px = _mm_add_ps(_mm_set1_ps(fx0), _mm_setr_ps(0, 1, 2, 3));
+#pragma GCC unroll 4
+    for (int row = 0; row < kTile; ++row) {
+      const Lanes l = eval(px, _mm_set1_ps(fy0 + static_cast<float>(row)));
+      _mm_storeu_ps(out->t + 4 * row, l.t);
+      _mm_storeu_ps(u + 4 * row, l.u);
+      _mm_storeu_ps(v + 4 * row, l.v);
+      for (int j = 0; j < 4; ++j) {
+        out->has_point[4 * row + j] = (l.hit >> j) & 1;
+        out->part[4 * row + j] = ((l.ground >> j) & 1) ? DomePart::kGround : DomePart::kWall;
+      }
     }
   }
 #else

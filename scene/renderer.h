@@ -125,6 +125,9 @@ struct FrameState {
   // The dome texture per render mode (proposed, conventional), blended on demand; null when
   // the renderer has none.
   std::unique_ptr<DomeTextureFrame> texture[2];
+  // Every link's visual mesh posed in the upper frame, one vertex array for all links (with a
+  // dome texture only: views through it rasterise the machine instead of tracing it).
+  std::vector<Eigen::Vector3f> machine_positions;
 };
 
 struct RendererOptions {
@@ -172,11 +175,13 @@ class Renderer {
  private:
   Renderer() = default;
   // One ray per pixel; with `raster` the dome comes from it instead of being traced, with
-  // `from_texture` from the analytic dome and the frame's texture.
+  // `from_texture` from the analytic dome and the frame's texture. With `machine_raster` (the
+  // machine drawn into this view) the machine's pixels come from it instead of being traced.
   // `depth` (may be null) is the depth mesh drawn into this view.
   void RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view, const VirtualCamera& view,
                     const RenderOptions& options, const DepthLayerImage* depth, cv::Mat* rgb,
-                    const DomeRaster* raster = nullptr, bool from_texture = false) const;
+                    const DomeRaster* raster = nullptr, bool from_texture = false,
+                    const DomeRaster* machine_raster = nullptr) const;
   // The dome texture's records: every texel's dome point mapped into the cameras.
   void BuildTextureRecords();
   // Blends one tile of the frame's texture for `mode` into `texels`.
@@ -186,8 +191,10 @@ class Renderer {
   void ShadeRecord(const FrameState& frame, const CameraMask* tri_mask, const DomeSampleRecord& record, int to16,
                    std::uint8_t* out) const;
   struct TextureTile;
-  // The analytic dome under one tile's rays: distance and texture place per pixel.
-  void TextureDomeTile(const PixelRays& rays, int x0, int y0, TextureTile* out) const;
+  // The analytic dome under one tile's rays: distance and texture place per pixel. Without
+  // `exact_distance` (no machine ray needs the dome's distance as its limit) smooth tiles are
+  // interpolated from their corners.
+  void TextureDomeTile(const PixelRays& rays, int x0, int y0, bool exact_distance, TextureTile* out) const;
   void RenderCached(const FrameState& frame, const RenderOptions& options, const DepthLayerImage* depth,
                     ViewCache* cache, cv::Mat* rgb) const;
   // Reads cache->raster, which must hold this view's dome: a view gets its cache on its second
@@ -210,7 +217,12 @@ class Renderer {
                    TileProjections* out) const;
   // Textured, shaded colour of a machine hit (0..255), seen along `d` (upper frame).
   Eigen::Vector3f ShadeMachine(int link, const Eigen::Isometry3d& upper_from_link, unsigned prim, float u, float v,
-                               const Eigen::Vector3f& ng_link, const Eigen::Vector3f& d) const;
+                               const Eigen::Vector3f& ng_link, const Eigen::Vector3f& d) const {
+    return ShadeMachineUpper(link, prim, u, v, upper_from_link.linear().cast<float>() * ng_link, d);
+  }
+  // The same with the surface normal `n_upper` (any length) already in the upper frame.
+  Eigen::Vector3f ShadeMachineUpper(int link, unsigned prim, float u, float v, const Eigen::Vector3f& n_upper,
+                                    const Eigen::Vector3f& d) const;
   // Weight of the better camera (0..256) from the difference of two incidence angles in
   // ViewCache units: seed 000 Eq. 6 tabulated once per rig.
   int BlendWeight(int incidence_diff) const {
@@ -234,6 +246,10 @@ class Renderer {
   std::vector<Eigen::AlignedBox3f> link_bounds_;            // visual mesh bounds, link frame
   std::vector<std::uint16_t> blend_lut_;
   std::unique_ptr<DomeTextureLayout> texture_;
+  // All visual meshes as one: indices into FrameState::machine_positions, and per link the
+  // first of its vertices and of its triangles (one more entry at the end: the totals).
+  std::vector<std::uint32_t> machine_indices_;
+  std::vector<std::uint32_t> machine_first_vertex_, machine_first_triangle_;
 };
 
 // Seed 000 Eq. 6: weight of the camera with the smaller incidence angle, given the difference

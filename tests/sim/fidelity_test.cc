@@ -220,6 +220,27 @@ TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
   EXPECT_GT((*frame)->texture[0]->tiles_filled(), 0);
   EXPECT_GT((*frame)->texture[1]->tiles_filled(), 0);  // each mode blends its own texture
 
+  // Views through the texture rasterise the machine instead of tracing it: the same pixels.
+  for (const char* preset : presets) {
+    auto view = scene::ViewPreset(preset, 400, 240, 0.05);
+    cv::Mat drawn[2];
+    for (int k = 0; k < 2; ++k) {
+      scene::RenderOptions options{scene::RenderMode::kProposed, scene::ArmStyle::kSolid};
+      options.dome = k ? scene::DomeSampling::kTexture : scene::DomeSampling::kCameras;
+      cv::Mat solid, hidden, diff;
+      (*textured)->Render(**frame, *view, options, &solid);
+      options.arm = scene::ArmStyle::kHidden;
+      (*textured)->Render(**frame, *view, options, &hidden);
+      cv::absdiff(solid, hidden, diff);
+      cv::cvtColor(diff, drawn[k], cv::COLOR_RGB2GRAY);
+      drawn[k] = drawn[k] > 0;
+    }
+    const int both = cv::countNonZero(drawn[0] & drawn[1]), either = cv::countNonZero(drawn[0] | drawn[1]);
+    std::printf("%s: machine pixels, rasterised vs traced IoU %.4f over %d px\n", preset, either ? double(both) / either : 0.0, either);
+    EXPECT_GT(either, 500) << preset;
+    EXPECT_GT(both, either * 98 / 100) << preset;
+  }
+
   // Four renders at once on a fresh frame, each view twice (the second reads what the others
   // blended), against one render at a time on another fresh frame.
   auto concurrent = (*textured)->PrepareFrame(angles, *images);
