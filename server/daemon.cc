@@ -1,5 +1,8 @@
 #include "server/daemon.h"
 
+#include <sys/resource.h>
+#include <unistd.h>
+
 #include <cmath>
 
 #include <cstring>
@@ -216,6 +219,9 @@ class Daemon::ViewService final : public v1::OperatorView::WithCallbackMethod_St
   Daemon* d_;
 };
 
+// Nice value of the viewers' render threads (the rest of the daemon runs at 0).
+constexpr int kRenderNice = 5;
+
 // One viewer's stream. gRPC's callback API calls the On* methods on its own threads; the
 // viewer's render thread renders and starts one write at a time. Finish() may come from any
 // of them (a bad request, the client cancelling, shutdown) and ends the stream with its
@@ -297,6 +303,10 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
   }
 
   void RenderLoop() {
+    // Below the pipeline and ingest threads: a view can only be as fresh as the states the
+    // pipeline prepares, and with many viewers rendering flat out on few cores the pipeline
+    // would otherwise get a share per thread and fall behind the sensors.
+    setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), kRenderNice);
     std::optional<ResolvedView> view;
     scene::ViewCache cache;
     scene::JpegCodec codec;

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include <opencv2/core.hpp>
+#include <tbb/task_arena.h>
 
 #include "scene/renderer.h"
 #include "scene/rgbd_updater.h"
@@ -61,6 +62,8 @@ class Pipeline {
 
  private:
   void Run();
+  // Decodes, meshes and prepares one snapshot and publishes it as the next state.
+  void Process(const std::shared_ptr<const SensorSnapshot>& snap, std::uint64_t* sequence);
   absl::Status UpdateDepthMesh(const SensorSnapshot& snap);
 
   const scene::Renderer& renderer_;
@@ -68,6 +71,7 @@ class Pipeline {
   const std::int64_t stale_us_;
   SensorIngest& ingest_;
   std::thread thread_;
+  tbb::task_arena arena_{tbb::task_arena::automatic, 1, tbb::task_arena::priority::high};
   std::atomic<bool> stop_{false};
   mutable std::mutex mu_;
   mutable std::condition_variable published_;
