@@ -1,6 +1,9 @@
 #include "scene/dome_texture.h"
 
+#include <sys/mman.h>
+
 #include <algorithm>
+#include <new>
 #include <thread>
 
 #if defined(__x86_64__) || defined(_M_X64)
@@ -125,11 +128,17 @@ DomeTextureFrame::DomeTextureFrame(const DomeTextureLayout& layout) {
       const DomeTextureLayout::Grid& g = layout.grid(static_cast<DomePart>(part), level);
       const size_t tiles = static_cast<size_t>(g.tiles) * g.tiles;
       Store& s = store_[part][level];
-      // Not initialised: the pages of tiles that no view samples are never touched.
-      s.texels.reset(new std::uint32_t[tiles * DomeTextureLayout::kTileSize]);
+      const size_t bytes = tiles * DomeTextureLayout::kTileSize * sizeof(std::uint32_t);
+      void* p = mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
+      if (p == MAP_FAILED) throw std::bad_alloc();
+      s.texels = std::unique_ptr<std::uint32_t[], TexelUnmap>(static_cast<std::uint32_t*>(p), TexelUnmap{bytes});
       s.state.reset(new std::atomic<std::uint8_t>[tiles]());
     }
   }
+}
+
+void TexelUnmap::operator()(std::uint32_t* p) const {
+  if (p != nullptr) munmap(p, bytes);
 }
 
 void DomeTextureFrame::Pause() {

@@ -146,6 +146,12 @@ class DomeTextureLayout {
   double rim_rho_ = 0;
 };
 
+// Frees texel storage that DomeTextureFrame mapped.
+struct TexelUnmap {
+  size_t bytes = 0;
+  void operator()(std::uint32_t* p) const;
+};
+
 // One frame's texture, per render mode: tiles blended on demand. Thread-safe: any number of
 // renders may sample it at once; the first to need a tile blends it, the others wait for it.
 class DomeTextureFrame {
@@ -183,8 +189,12 @@ class DomeTextureFrame {
  private:
   static constexpr std::uint8_t kEmpty = 0, kFilling = 1, kReady = 2;
   static void Pause();
+  // Texel storage straight from the kernel (mmap), returned on destruction: only the pages of
+  // tiles that views blend ever become resident, and they leave with the frame. From the
+  // heap, the freed blocks of earlier frames would be handed out at shifting addresses, and
+  // resident memory would creep up with every frame until the heap had touched them all.
   struct Store {
-    std::unique_ptr<std::uint32_t[]> texels;  // tiles * tiles tiles of kTileSize, not initialised
+    std::unique_ptr<std::uint32_t[], TexelUnmap> texels;  // tiles * tiles tiles of kTileSize
     std::unique_ptr<std::atomic<std::uint8_t>[]> state;
   };
   mutable Store store_[2][DomeTextureLayout::kLevels];
