@@ -162,11 +162,23 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   key.method = method;
   if (key.Same(key_)) return;
   key_ = key;
+  const int old_width = width_;
   width_ = view.width;
   height_ = view.height;
   const size_t pixels = static_cast<size_t>(width_) * height_;
-  rgba_.assign(pixels, 0u);
-  distance_.assign(pixels, std::numeric_limits<float>::infinity());
+  // The mesh covers a few percent of a live view: clear only what the last draw wrote.
+  if (rgba_.size() != pixels || distance_.size() != pixels || old_width != width_) {
+    rgba_.assign(pixels, 0u);
+    distance_.assign(pixels, std::numeric_limits<float>::infinity());
+  } else if (!written_.empty()) {
+    const size_t n = static_cast<size_t>(written_.x1 - written_.x0 + 1);
+    for (int y = written_.y0; y <= written_.y1; ++y) {
+      const size_t row = static_cast<size_t>(y) * width_ + written_.x0;
+      std::fill_n(rgba_.begin() + row, n, 0u);
+      std::fill_n(distance_.begin() + row, n, std::numeric_limits<float>::infinity());
+    }
+  }
+  written_ = DomeRaster::PixelBounds();
   drawn_ = false;
   const DepthMesh& mesh = depth.mesh;
   const unsigned layers = style.layers & (kDepthSurface | kDepthWireframe | kDepthPoints);
@@ -175,12 +187,22 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   const PixelRays rays(view, upper_from_view);
   const Eigen::Isometry3f mesh_from_upper = upper_from_mesh.inverse();
   const Eigen::Matrix3f mesh_rot = mesh_from_upper.linear();
+  // One pixel to the right and one down in the mesh frame: a pinhole's direction before
+  // normalising, an orthographic ray's origin.
+  const Eigen::Matrix3f mesh_from_view_rot = mesh_rot * rays.rot;
+  const float pixel_m = rays.pinhole ? 1.0f : rays.mpp;
+  const Eigen::Vector3f pixel_step_in_mesh[2] = {pixel_m * mesh_from_view_rot.col(0), pixel_m * mesh_from_view_rot.col(1)};
   // Scratch shared by all views (see Bytes()), held only for this call.
   RasterLease lease;
   DomeRaster& raster = lease.raster();
+  // The pixels to look at: for the raster only those it can have drawn, else the whole view.
+  DomeRaster::PixelBounds scan{0, 0, width_ - 1, height_ - 1};
   if (method == Method::kRaster) {
     raster.Draw(mesh.positions_in_upper, mesh.indices, view, upper_from_view.inverse().cast<float>() * upper_from_mesh);
+    scan = raster.bounds();
+    if (scan.empty()) return;
   }
+  written_ = scan;
   const bool need_grid = (layers & (kDepthWireframe | kDepthPoints)) != 0;
   const float wire_half = 0.5f * style.wire_width_px;
   const float wire_every = static_cast<float>(std::max(1, style.wire_every));
@@ -188,11 +210,11 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   const int cols = mesh.cols;
 
   std::atomic<bool> any{false};
-  tbb::parallel_for(tbb::blocked_range<int>(0, height_, 8), [&](const tbb::blocked_range<int>& rows) {
+  tbb::parallel_for(tbb::blocked_range<int>(scan.y0, scan.y1 + 1, 8), [&](const tbb::blocked_range<int>& rows) {
     bool local_any = false;
     for (int y = rows.begin(); y != rows.end(); ++y) {
       const std::uint32_t* raster_row = method == Method::kRaster ? &raster.triangles()[static_cast<size_t>(y) * width_] : nullptr;
-      for (int x = 0; x < width_; ++x) {
+      for (int x = scan.x0; x <= scan.x1; ++x) {
         // Most pixels of a view do not see the mesh: look the triangle up before any ray.
         if (raster_row && raster_row[x] == DomeRaster::kNoTriangle) continue;
         Eigen::Vector3f o, d;
@@ -253,11 +275,18 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
           const Eigen::Vector2f here = grid_at(b1, b2);
           Eigen::Matrix2f jac;  // d(grid) / d(pixel), columns x and y
           bool have_jac = true;
+          // The neighbours' rays from this one's: a pinhole's direction through pixel
+          // (u, v) is M (u, v, f) / |(u, v, f)|, and the plane crossing's coordinates do not
+          // depend on the direction's length; an orthographic ray moves its origin.
+          const float inv_len = rays.pinhole ? 1.0f / std::sqrt(Eigen::Vector3f(x + 0.5f - rays.cx, y + 0.5f - rays.cy,
+                                                                                  rays.focal).squaredNorm())
+                                             : 0.0f;
           for (int axis = 0; axis < 2 && have_jac; ++axis) {
-            Eigen::Vector3f on, dn;
-            rays.RayAt(static_cast<float>(x) + 0.5f + (axis == 0), static_cast<float>(y) + 0.5f + (axis == 1), &on, &dn);
+            const Eigen::Vector3f& step = pixel_step_in_mesh[axis];
+            const Eigen::Vector3f on = rays.pinhole ? om : Eigen::Vector3f(om + step);
+            const Eigen::Vector3f dn = rays.pinhole ? Eigen::Vector3f(dm + inv_len * step) : dm;
             float tn, c1, c2;
-            have_jac = CrossPlane(p0, p1, p2, mesh_from_upper * on, mesh_rot * dn, &tn, &c1, &c2) && tn > 0.0f;
+            have_jac = CrossPlane(p0, p1, p2, on, dn, &tn, &c1, &c2) && tn > 0.0f;
             if (have_jac) jac.col(axis) = grid_at(c1, c2) - here;
           }
           if (have_jac && (layers & kDepthPoints)) {

@@ -109,6 +109,8 @@ class DepthLayerImage {
   Key key_;
   int width_ = 0, height_ = 0;
   bool drawn_ = false;
+  // Every pixel outside these is (0, +infinity): what the next draw has to clear.
+  DomeRaster::PixelBounds written_;
   std::vector<std::uint32_t> rgba_;
   std::vector<float> distance_;
 };

@@ -16,58 +16,109 @@ constexpr float kSubpixel = 1 << kSubpixelBits;
 constexpr float kGuardBandPx = 4096.0f;
 constexpr float kNearM = 1e-3f;  // a pinhole's near plane: dome points closer than 1 mm are not drawn
 constexpr size_t kChunkTriangles = 8192;
+// Projected::outside: where a vertex lies beyond the near plane or the guard band.
+constexpr std::uint32_t kOutsideNear = 1u << 0, kOutsideLeft = 1u << 1, kOutsideRight = 1u << 2,
+                        kOutsideTop = 1u << 3, kOutsideBottom = 1u << 4;
+constexpr std::uint32_t kOutsideBand = kOutsideLeft | kOutsideRight | kOutsideTop | kOutsideBottom;
 
 }  // namespace
 
-void DomeRaster::AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const {
-  float u[3], v[3], nearness[3];
-  for (int i = 0; i < 3; ++i) {
-    if (pinhole_) {
-      const float inv_z = 1.0f / p[i].z();
-      u[i] = focal_ * p[i].x() * inv_z + cx_;
-      v[i] = focal_ * p[i].y() * inv_z + cy_;
-      nearness[i] = inv_z;  // affine in the image for a pinhole
-    } else {
-      u[i] = p[i].x() / metres_per_pixel_ + cx_;
-      v[i] = p[i].y() / metres_per_pixel_ + cy_;
-      nearness[i] = -p[i].z();
-    }
+DomeRaster::Projected DomeRaster::Project(const Eigen::Vector3f& p) const {
+  Projected q{0.0f, 0.0f, 0.0f, 0, 0, 0u};
+  if (pinhole_) {
+    const float inv_z = 1.0f / p.z();
+    q.u = focal_ * p.x() * inv_z + cx_;
+    q.v = focal_ * p.y() * inv_z + cy_;
+    q.nearness = inv_z;  // affine in the image for a pinhole
+  } else {
+    q.u = p.x() / metres_per_pixel_ + cx_;
+    q.v = p.y() / metres_per_pixel_ + cy_;
+    q.nearness = -p.z();
   }
+  const float g = kGuardBandPx;
+  // Behind the eye the image is meaningless; such triangles are clipped.
+  q.outside = (p.z() < (pinhole_ ? kNearM : 0.0f) ? kOutsideNear : 0u) | (q.u < -g ? kOutsideLeft : 0u) |
+              (q.u > width_ + g ? kOutsideRight : 0u) | (q.v < -g ? kOutsideTop : 0u) |
+              (q.v > height_ + g ? kOutsideBottom : 0u);
+  // Fixed point holds only the guard band.
+  if (q.outside == 0) {
+    q.x = static_cast<std::int32_t>(std::lround(q.u * kSubpixel));
+    q.y = static_cast<std::int32_t>(std::lround(q.v * kSubpixel));
+  }
+  return q;
+}
+
+bool DomeRaster::Covers(const Setup& s, int x, int y) {
+  const std::int64_t px = static_cast<std::int64_t>(x) * 256 + 128, py = static_cast<std::int64_t>(y) * 256 + 128;
+  for (int i = 0; i < 3; ++i) {
+    const int j = (i + 1) % 3;
+    const std::int64_t dx = s.x[j] - s.x[i], dy = s.y[j] - s.y[i];
+    const bool tie_inside = dy > 0 || (dy == 0 && dx < 0);
+    if (dx * (py - s.y[i]) - dy * (px - s.x[i]) + (tie_inside ? 1 : 0) <= 0) return false;
+  }
+  return true;
+}
+
+void DomeRaster::AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const {
+  Projected q[3];
+  for (int i = 0; i < 3; ++i) {
+    q[i] = Project(p[i]);
+    // A clipped piece's corners lie on the guard band's planes, where rounding may put them a
+    // hair outside: snap them all the same.
+    q[i].x = static_cast<std::int32_t>(std::lround(q[i].u * kSubpixel));
+    q[i].y = static_cast<std::int32_t>(std::lround(q[i].v * kSubpixel));
+  }
+  const Projected* c[3] = {&q[0], &q[1], &q[2]};
+  AddProjected(c, triangle, out);
+}
+
+void DomeRaster::AddProjected(const Projected* c[3], std::uint32_t triangle, std::vector<Setup>* out) const {
   Setup s;
   for (int i = 0; i < 3; ++i) {
-    s.x[i] = static_cast<std::int32_t>(std::lround(u[i] * kSubpixel));
-    s.y[i] = static_cast<std::int32_t>(std::lround(v[i] * kSubpixel));
+    s.x[i] = c[i]->x;
+    s.y[i] = c[i]->y;
   }
+  // Pixel x covers its centre at x * 256 + 128; the bounds first, since most triangles of a
+  // dense mesh seen from afar have no pixel centre in their box.
+  const std::int32_t min_x = std::min({s.x[0], s.x[1], s.x[2]}), max_x = std::max({s.x[0], s.x[1], s.x[2]});
+  const std::int32_t min_y = std::min({s.y[0], s.y[1], s.y[2]}), max_y = std::max({s.y[0], s.y[1], s.y[2]});
+  // ceil((lo - 128) / 256) and floor((hi - 128) / 256) in integers (>> rounds down).
+  s.x0 = std::max(0, (min_x - 128 + 255) >> kSubpixelBits);
+  s.x1 = std::min(width_ - 1, (max_x - 128) >> kSubpixelBits);
+  s.y0 = std::max(0, (min_y - 128 + 255) >> kSubpixelBits);
+  s.y1 = std::min(height_ - 1, (max_y - 128) >> kSubpixelBits);
+  if (s.x0 > s.x1 || s.y0 > s.y1) return;
   const std::int64_t area2 = static_cast<std::int64_t>(s.x[1] - s.x[0]) * (s.y[2] - s.y[0]) -
                              static_cast<std::int64_t>(s.x[2] - s.x[0]) * (s.y[1] - s.y[0]);
   if (area2 == 0) return;  // seen edge-on: covers no pixel centre
-  if (area2 < 0) {         // both faces count: turn every triangle the same way round
+  int order[3] = {0, 1, 2};
+  if (area2 < 0) {  // both faces count: turn every triangle the same way round
     std::swap(s.x[1], s.x[2]);
     std::swap(s.y[1], s.y[2]);
-    std::swap(u[1], u[2]);
-    std::swap(v[1], v[2]);
-    std::swap(nearness[1], nearness[2]);
+    std::swap(order[1], order[2]);
   }
-  const std::int32_t min_x = std::min({s.x[0], s.x[1], s.x[2]}), max_x = std::max({s.x[0], s.x[1], s.x[2]});
-  const std::int32_t min_y = std::min({s.y[0], s.y[1], s.y[2]}), max_y = std::max({s.y[0], s.y[1], s.y[2]});
-  // Pixel x covers its centre at x * 256 + 128.
-  const auto first = [](std::int32_t lo) { return static_cast<std::int32_t>(std::ceil((lo - 128) / kSubpixel)); };
-  const auto last = [](std::int32_t hi) { return static_cast<std::int32_t>(std::floor((hi - 128) / kSubpixel)); };
-  s.x0 = std::max(0, first(min_x));
-  s.x1 = std::min(width_ - 1, last(max_x));
-  s.y0 = std::max(0, first(min_y));
-  s.y1 = std::min(height_ - 1, last(max_y));
-  if (s.x0 > s.x1 || s.y0 > s.y1) return;
+  // A triangle whose box holds a few pixel centres often covers none of them: test those
+  // here (the same edge functions as ScanBand) rather than carry it to the scan.
+  if ((s.x1 - s.x0 + 1) * (s.y1 - s.y0 + 1) <= 4) {
+    bool covers = false;
+    for (int y = s.y0; y <= s.y1 && !covers; ++y) {
+      for (int x = s.x0; x <= s.x1 && !covers; ++x) covers = Covers(s, x, y);
+    }
+    if (!covers) return;
+  }
+  const Projected& a0 = *c[order[0]];
+  const Projected& a1 = *c[order[1]];
+  const Projected& a2 = *c[order[2]];
   // nearness = a u + b v + c through the three corners.
-  const double du1 = u[1] - u[0], dv1 = v[1] - v[0], du2 = u[2] - u[0], dv2 = v[2] - v[0];
+  const double du1 = a1.u - a0.u, dv1 = a1.v - a0.v, du2 = a2.u - a0.u, dv2 = a2.v - a0.v;
   const double det = du1 * dv2 - du2 * dv1;
   if (std::abs(det) < 1e-12) return;
-  const double dn1 = nearness[1] - nearness[0], dn2 = nearness[2] - nearness[0];
+  const double dn1 = a1.nearness - a0.nearness, dn2 = a2.nearness - a0.nearness;
   const double a = (dn1 * dv2 - dn2 * dv1) / det;
   const double b = (du1 * dn2 - du2 * dn1) / det;
   s.depth_a = static_cast<float>(a);
   s.depth_b = static_cast<float>(b);
-  s.depth_c = static_cast<float>(nearness[0] - a * u[0] - b * v[0]);
+  s.depth_c = static_cast<float>(a0.nearness - a * a0.u - b * a0.v);
   s.triangle = triangle;
   out->push_back(s);
 }
@@ -120,7 +171,8 @@ void DomeRaster::ScanBand(int band) {
     const int y0 = std::max(s.y0, row0), y1 = std::min(s.y1, row1);
     // Edge i runs from corner i to corner i + 1; inside is E > 0, and on the edge itself the
     // top-left rule (E == 0 counts for edges going down, or left along a row) hands each
-    // shared edge's pixels to exactly one of its two triangles.
+    // shared edge's pixels to exactly one of its two triangles. Covers() is the same test for
+    // one pixel; this steps it along rows.
     std::int64_t e_row[3], step_x[3], step_y[3];
     const std::int64_t px0 = static_cast<std::int64_t>(s.x0) * 256 + 128, py0 = static_cast<std::int64_t>(y0) * 256 + 128;
     for (int i = 0; i < 3; ++i) {
@@ -137,13 +189,12 @@ void DomeRaster::ScanBand(int band) {
       std::uint32_t* tri = triangle_.data() + static_cast<size_t>(y) * width_;
       float* near = nearness_.data() + static_cast<size_t>(y) * width_;
       for (int x = s.x0; x <= s.x1; ++x) {
-        if ((e0 > 0) & (e1 > 0) & (e2 > 0)) {
-          const float d = s.depth_a * (x + 0.5f) + row_depth;
-          if (d > near[x]) {
-            near[x] = d;
-            tri[x] = s.triangle;
-          }
-        }
+        // Without branches: most triangles are a pixel or two across, and whether a pixel is
+        // inside is a coin toss the branch predictor loses.
+        const float d = s.depth_a * (x + 0.5f) + row_depth;
+        const bool win = (e0 > 0) & (e1 > 0) & (e2 > 0) & (d > near[x]);
+        near[x] = win ? d : near[x];
+        tri[x] = win ? s.triangle : tri[x];
         e0 += step_x[0];
         e1 += step_x[1];
         e2 += step_x[2];
@@ -156,7 +207,7 @@ void DomeRaster::ScanBand(int band) {
 size_t DomeRaster::Bytes() const {
   size_t chunks = 0;
   for (const std::vector<Setup>& c : chunk_setups_) chunks += c.capacity() * sizeof(Setup);
-  return view_positions_.capacity() * sizeof(Eigen::Vector3f) + chunks +
+  return view_positions_.capacity() * sizeof(Eigen::Vector3f) + projected_.capacity() * sizeof(Projected) + chunks +
          band_items_.capacity() * sizeof(const Setup*) +
          (band_start_.capacity() + band_cursor_.capacity() + triangle_.capacity()) * sizeof(std::uint32_t) +
          nearness_.capacity() * sizeof(float);
@@ -168,6 +219,7 @@ void DomeRaster::Draw(const DomeMesh& dome, const VirtualCamera& view, const Eig
 
 void DomeRaster::Draw(const std::vector<Eigen::Vector3f>& positions, const std::vector<std::uint32_t>& indices,
                       const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh) {
+  const int old_width = width_;
   width_ = view.width;
   height_ = view.height;
   pinhole_ = view.projection == Projection::kPinhole;
@@ -176,67 +228,78 @@ void DomeRaster::Draw(const std::vector<Eigen::Vector3f>& positions, const std::
   cx_ = 0.5f * width_;
   cy_ = 0.5f * height_;
   const size_t pixels = static_cast<size_t>(width_) * height_;
-  triangle_.assign(pixels, kNoTriangle);
-  nearness_.assign(pixels, -std::numeric_limits<float>::infinity());
+  // Only what the last draw touched needs clearing: a mesh covering a few percent of the view
+  // would otherwise pay for writing the whole view twice.
+  if (triangle_.size() != pixels || nearness_.size() != pixels || old_width != width_) {
+    triangle_.assign(pixels, kNoTriangle);
+    nearness_.assign(pixels, -std::numeric_limits<float>::infinity());
+  } else if (!bounds_.empty()) {
+    const size_t n = static_cast<size_t>(bounds_.x1 - bounds_.x0 + 1);
+    for (int y = bounds_.y0; y <= bounds_.y1; ++y) {
+      const size_t row = static_cast<size_t>(y) * width_ + bounds_.x0;
+      std::fill_n(triangle_.begin() + row, n, kNoTriangle);
+      std::fill_n(nearness_.begin() + row, n, -std::numeric_limits<float>::infinity());
+    }
+  }
+  bounds_ = PixelBounds();
 
   view_positions_.resize(positions.size());
+  projected_.resize(positions.size());
   tbb::parallel_for(tbb::blocked_range<size_t>(0, positions.size(), 16384), [&](const tbb::blocked_range<size_t>& r) {
-    for (size_t i = r.begin(); i != r.end(); ++i) view_positions_[i] = view_from_mesh * positions[i];
+    for (size_t i = r.begin(); i != r.end(); ++i) {
+      view_positions_[i] = view_from_mesh * positions[i];
+      projected_[i] = Project(view_positions_[i]);
+    }
   });
 
   // Set up every triangle (in parallel, per chunk), then sort them into bands of rows.
   const size_t num_triangles = indices.size() / 3;
   const size_t chunks = (num_triangles + kChunkTriangles - 1) / kChunkTriangles;
   chunk_setups_.resize(chunks);
-  const float g = kGuardBandPx;
-  const float u_lo = -g, u_hi = width_ + g, v_lo = -g, v_hi = height_ + g;
   tbb::parallel_for(size_t{0}, chunks, [&](size_t chunk) {
     std::vector<Setup>& out = chunk_setups_[chunk];
     out.clear();
     const size_t t_end = std::min(num_triangles, (chunk + 1) * kChunkTriangles);
     for (size_t t = chunk * kChunkTriangles; t < t_end; ++t) {
-      const Eigen::Vector3f p[3] = {view_positions_[indices[3 * t]], view_positions_[indices[3 * t + 1]],
-                                    view_positions_[indices[3 * t + 2]]};
-      const float near = pinhole_ ? kNearM : 0.0f;
-      const int behind = (p[0].z() < near) + (p[1].z() < near) + (p[2].z() < near);
-      if (behind == 3) continue;
-      bool inside_band = behind == 0;
-      if (inside_band) {
-        // Outside the guard band on one side for all three corners: nothing to draw; partly
-        // outside: clip, since fixed point holds only the guard band.
-        int out_lo_u = 0, out_hi_u = 0, out_lo_v = 0, out_hi_v = 0;
-        for (int i = 0; i < 3; ++i) {
-          const float inv = pinhole_ ? focal_ / p[i].z() : 1.0f / metres_per_pixel_;
-          const float u = p[i].x() * inv + cx_, v = p[i].y() * inv + cy_;
-          out_lo_u += u < u_lo; out_hi_u += u > u_hi; out_lo_v += v < v_lo; out_hi_v += v > v_hi;
-        }
-        if (out_lo_u == 3 || out_hi_u == 3 || out_lo_v == 3 || out_hi_v == 3) continue;
-        inside_band = out_lo_u + out_hi_u + out_lo_v + out_hi_v == 0;
+      const std::uint32_t* k = &indices[3 * t];
+      const Projected* c[3] = {&projected_[k[0]], &projected_[k[1]], &projected_[k[2]]};
+      const std::uint32_t all = c[0]->outside & c[1]->outside & c[2]->outside;
+      const std::uint32_t any = c[0]->outside | c[1]->outside | c[2]->outside;
+      if (any == 0) {
+        AddProjected(c, static_cast<std::uint32_t>(t), &out);
+        continue;
       }
-      if (inside_band) {
-        AddSetup(p, static_cast<std::uint32_t>(t), &out);
-      } else {
-        AddClipped(p, static_cast<std::uint32_t>(t), &out);
-      }
+      // All three behind the eye, or (all in front) all beyond the guard band on one side:
+      // nothing to draw. Partly outside: clip.
+      if (all & kOutsideNear) continue;
+      if (!(any & kOutsideNear) && (all & kOutsideBand)) continue;
+      const Eigen::Vector3f p[3] = {view_positions_[k[0]], view_positions_[k[1]], view_positions_[k[2]]};
+      AddClipped(p, static_cast<std::uint32_t>(t), &out);
     }
   });
   // Bands list their triangles by pointer into the chunks, in chunk order (the order a tie in
   // the depth test resolves by): no merged copy of the setups.
   const int bands = (height_ + kBandRows - 1) / kBandRows;
   band_start_.assign(static_cast<size_t>(bands) + 1, 0);
+  PixelBounds b{width_, height_, -1, -1};
   for (const std::vector<Setup>& c : chunk_setups_) {
     for (const Setup& s : c) {
-      for (int b = s.y0 / kBandRows; b <= s.y1 / kBandRows; ++b) ++band_start_[b + 1];
+      for (int band = s.y0 / kBandRows; band <= s.y1 / kBandRows; ++band) ++band_start_[band + 1];
+      b.x0 = std::min(b.x0, s.x0);
+      b.y0 = std::min(b.y0, s.y0);
+      b.x1 = std::max(b.x1, s.x1);
+      b.y1 = std::max(b.y1, s.y1);
     }
   }
-  for (int b = 0; b < bands; ++b) band_start_[b + 1] += band_start_[b];
+  if (!b.empty()) bounds_ = b;
+  for (int band = 0; band < bands; ++band) band_start_[band + 1] += band_start_[band];
   band_items_.resize(band_start_[bands]);
   {
     std::vector<std::uint32_t>& cursor = band_cursor_;
     cursor.assign(band_start_.begin(), band_start_.end() - 1);
     for (const std::vector<Setup>& c : chunk_setups_) {
       for (const Setup& s : c) {
-        for (int b = s.y0 / kBandRows; b <= s.y1 / kBandRows; ++b) band_items_[cursor[b]++] = &s;
+        for (int band = s.y0 / kBandRows; band <= s.y1 / kBandRows; ++band) band_items_[cursor[band]++] = &s;
       }
     }
   }

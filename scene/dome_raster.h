@@ -38,6 +38,14 @@ class DomeRaster {
   // or kNoTriangle.
   const std::vector<std::uint32_t>& triangles() const { return triangle_; }
   std::uint32_t TriangleAt(int x, int y) const { return triangle_[static_cast<size_t>(y) * width_ + x]; }
+  // The pixels the last Draw can have given a triangle: columns x0..x1 and rows y0..y1,
+  // inclusive (empty when x0 > x1). Every pixel outside is kNoTriangle, so a caller that only
+  // wants the drawn pixels of a mesh covering a few percent of the view scans just these.
+  struct PixelBounds {
+    int x0 = 0, y0 = 0, x1 = -1, y1 = -1;
+    bool empty() const { return x0 > x1 || y0 > y1; }
+  };
+  const PixelBounds& bounds() const { return bounds_; }
   // Memory held by its buffers (their capacity), bytes.
   size_t Bytes() const;
 
@@ -50,22 +58,37 @@ class DomeRaster {
     std::uint32_t triangle;
     std::int32_t x0, x1, y0, y1;      // inclusive pixel bounds, inside the view
   };
+  // A vertex in the image: position (px), nearness, its fixed-point snap and on which sides of
+  // the near plane and the guard band it lies (kOutside* bits). Computed once per vertex, not
+  // once per triangle that uses it.
+  struct Projected {
+    float u, v, nearness;
+    std::int32_t x, y;
+    std::uint32_t outside;
+  };
+  Projected Project(const Eigen::Vector3f& p) const;
   // Adds the triangle with view-space corners `p` (already inside the guard band and in front
   // of the eye, or clipped so) to `out`.
   void AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const;
+  // The same for corners already projected (all inside the guard band, in front of the eye).
+  void AddProjected(const Projected* c[3], std::uint32_t triangle, std::vector<Setup>* out) const;
   // Clips a triangle that crosses the near plane or leaves the guard band and adds its pieces.
   void AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const;
+  // Whether `s` covers the centre of pixel (x, y), by ScanBand's edge functions and tie rule.
+  static bool Covers(const Setup& s, int x, int y);
   void ScanBand(int band);
 
   int width_ = 0, height_ = 0;
   bool pinhole_ = true;
   float focal_ = 1.0f, metres_per_pixel_ = 1.0f, cx_ = 0.0f, cy_ = 0.0f;
   std::vector<Eigen::Vector3f> view_positions_;
+  std::vector<Projected> projected_;
   std::vector<std::vector<Setup>> chunk_setups_;  // per chunk of triangles
   std::vector<std::uint32_t> band_start_, band_cursor_;  // per band of kBandRows rows: where its items start
   std::vector<const Setup*> band_items_;                  // the setups each band scans, in chunk order
   std::vector<std::uint32_t> triangle_;
   std::vector<float> nearness_;
+  PixelBounds bounds_;
   static constexpr int kBandRows = 16;
 };
 

@@ -294,6 +294,15 @@ TEST(DepthLayers, ANewFrameInTheSameBuffersIsDrawnAgain) {
   ASSERT_TRUE(f.depth.geometry->Update(f.depth.mesh).ok());
   DrawTop(f, style, &image);
   EXPECT_NEAR(image.distance(centre), 9.0f, 1e-3);
+  // The nearer mesh's footprint is smaller: the redraw clears what the larger one left around
+  // it, as if drawn into a new image.
+  DepthLayerImage fresh;
+  DrawTop(f, style, &fresh);
+  int left_over = 0;
+  for (size_t p = 0; p < static_cast<size_t>(image.width()) * image.height(); ++p) {
+    left_over += image.rgba(p) != fresh.rgba(p) || image.distance(p) != fresh.distance(p);
+  }
+  EXPECT_EQ(left_over, 0);
   // A different style redraws too: lines cover a fraction of what the surface does.
   const double surface_px = Measure(image).alpha_px;
   style.layers = kDepthWireframe;

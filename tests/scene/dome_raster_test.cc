@@ -142,5 +142,48 @@ TEST_F(DomeRasterTest, LookingAwayFromTheDomeDrawsNothing) {
   EXPECT_EQ(c.raster_only, 0);
 }
 
+TEST_F(DomeRasterTest, ARedrawClearsWhatTheLastDrawLeft) {
+  // A raster is reused for views of different size and content (the depth mesh's are shared by
+  // all views) and clears only what its last draw can have written: a second draw must equal
+  // a fresh raster's, and nothing drawn may lie outside bounds().
+  VirtualCamera outside;
+  outside.width = 240;
+  outside.height = 180;
+  outside.horizontal_fov_deg = 70;
+  const Eigen::Isometry3d wide = LookAt({-45, 10, 25}, {0, 0, 2});     // the whole dome, sky around it
+  const Eigen::Isometry3d corner = LookAt({-45, 10, 25}, {-30, -25, 0});  // the dome in one corner
+  VirtualCamera inside = outside;
+  inside.parent_from_view = LookAt({-8, 3, 4}, {2, 0, 0});  // every pixel
+  VirtualCamera other_size = outside;
+  other_size.width = 180;
+  other_size.height = 240;
+  other_size.parent_from_view = wide;
+  VirtualCamera first = outside, second = outside;
+  first.parent_from_view = wide;
+  second.parent_from_view = corner;
+  DomeRaster reused;
+  for (const VirtualCamera& view : {inside, first, second, other_size, first, inside, second}) {
+    reused.Draw(dome_, view, view.parent_from_view.inverse().cast<float>());
+    DomeRaster fresh;
+    fresh.Draw(dome_, view, view.parent_from_view.inverse().cast<float>());
+    ASSERT_EQ(reused.triangles(), fresh.triangles());
+    const DomeRaster::PixelBounds& b = reused.bounds();
+    int drawn = 0, outside_bounds = 0;
+    for (int y = 0; y < view.height; ++y) {
+      for (int x = 0; x < view.width; ++x) {
+        if (reused.TriangleAt(x, y) == DomeRaster::kNoTriangle) continue;
+        ++drawn;
+        outside_bounds += x < b.x0 || x > b.x1 || y < b.y0 || y > b.y1;
+      }
+    }
+    EXPECT_GT(drawn, 0);
+    EXPECT_EQ(outside_bounds, 0);
+  }
+  // The corner view leaves most of the frame empty: the bounds say so.
+  reused.Draw(dome_, second, second.parent_from_view.inverse().cast<float>());
+  const DomeRaster::PixelBounds& b = reused.bounds();
+  EXPECT_LT((b.x1 - b.x0 + 1) * (b.y1 - b.y0 + 1), second.width * second.height * 3 / 4);
+}
+
 }  // namespace
 }  // namespace excaview::scene
