@@ -381,6 +381,21 @@ void PrintRatios() {
   int step = 0;
   scene::ViewCache moving_cache;
   const double moving = time_ms([&] { w.renderer->Render(*w.frame, OrbitView(*view, ++step), {}, &rgb, &moving_cache); }, 20);
+  // The daemon's default: the dome texture. Warm: the frame's tiles are blended already (the
+  // second and later views of a sensor frame); cold: a new frame per view, its tiles blended
+  // by the view (PrepareFrame outside the timing).
+  scene::RenderOptions textured;
+  textured.dome = scene::DomeSampling::kTexture;
+  std::shared_ptr<const scene::FrameState> tex_frame = *w.textured->PrepareFrame(w.angles, w.images);
+  scene::ViewCache tex_cache;
+  const double texture_warm = time_ms([&] { w.textured->Render(*tex_frame, OrbitView(*view, ++step), textured, &rgb, &tex_cache); }, 30);
+  double texture_cold = 0.0;
+  for (int i = 0; i < 10; ++i) {
+    tex_frame = *w.textured->PrepareFrame(w.angles, w.images);
+    const auto t0 = Clock::now();
+    w.textured->Render(*tex_frame, OrbitView(*view, ++step), textured, &rgb, &tex_cache);
+    texture_cold += std::chrono::duration<double, std::milli>(Clock::now() - t0).count() / 10.0;
+  }
   scene::JpegCodec codec;
   std::vector<std::uint8_t> bytes;
   const double encode = time_ms([&] { (void)codec.Encode(rgb, 85, &bytes); }, 50);
@@ -395,6 +410,9 @@ void PrintRatios() {
               "%.2f ms for a moving viewer; TurboJPEG encode q85 (1 core): %.2f ms; cached shading / encode = %.2f, "
               "moving / encode = %.2f\n",
               render, cached, moving, encode, cached / encode, moving / encode);
+  std::printf("  through the dome texture, moving viewer (2 cores): %.2f ms on a frame already blended, %.2f ms on a "
+              "new frame; texture / encode = %.2f (warm), %.2f (new frame); moving camera path / texture = %.2f\n",
+              texture_warm, texture_cold, texture_warm / encode, texture_cold / encode, moving / texture_warm);
 }
 
 }  // namespace
