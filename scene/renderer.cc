@@ -413,18 +413,30 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
       DrawHeightLegend(options.depth.height_range_m, rgb);
     }
   };
-  if (options.dome == DomeSampling::kTexture && frame.texture[static_cast<int>(options.mode)]) {
-    // Shared by every view of the frame: no per-view dome state to build or keep. The machine
-    // (tens of thousands of triangles, most of them large in a view) is rasterised: cheaper
-    // than tracing its pixels, whose rays mostly miss it inside its bounding boxes.
+  // A view held for a second frame gets a cache of its own (dome hits, camera projections,
+  // the fixed body) and costs least from it, whatever the sampling; a moving one is drawn
+  // without: building the cache costs more than the frame it would serve.
+  const bool cached = cache != nullptr && cache->Matches(view, upper_from_view);
+  const bool held = cache != nullptr && !cached && cache->last_view_size == Eigen::Vector2i(view.width, view.height) &&
+                    cache->last_view.projection == view.projection &&
+                    cache->last_view.horizontal_fov_deg == view.horizontal_fov_deg &&
+                    cache->last_view.metres_per_pixel == view.metres_per_pixel &&
+                    cache->last_upper_from_view == upper_from_view.matrix();
+  if (cache != nullptr && !cached) {
+    cache->last_view = view;
+    cache->last_view_size = Eigen::Vector2i(view.width, view.height);
+    cache->last_upper_from_view = upper_from_view.matrix();
+  }
+  if (options.dome == DomeSampling::kTexture && frame.texture[static_cast<int>(options.mode)] && !cached && !held) {
+    // Moving: the frame's texture, shared by every view of the frame. The machine (tens of
+    // thousands of triangles, most of them large in a view) is rasterised: cheaper than
+    // tracing its pixels, whose rays mostly miss it inside its bounding boxes.
     DomeRaster offline_raster;
     DomeRaster* machine_raster = nullptr;
     if (options.arm != ArmStyle::kHidden && !machine_indices_.empty()) {
       machine_raster = cache ? &cache->raster : &offline_raster;
       machine_raster->Draw(frame.machine_positions, machine_indices_, view, upper_from_view.inverse().cast<float>());
-      // The raster now holds the machine, not the dome: a later frame sampled from the
-      // cameras must not take it for its view's dome.
-      if (cache) cache->last_view_size = Eigen::Vector2i::Zero();
+      if (cache) cache->raster_holds_dome = false;
     }
     RenderDirect(frame, upper_from_view, view, options, depth, rgb, nullptr, /*from_texture=*/true, machine_raster);
     finish();
@@ -435,24 +447,20 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     finish();
     return;
   }
-  if (!cache->Matches(view, upper_from_view)) {
-    // A view held for a second frame gets a cache; a moving one is drawn without: building
-    // the cache costs more than the frame it would serve.
-    const bool held = cache->last_view_size == Eigen::Vector2i(view.width, view.height) &&
-                      cache->last_view.projection == view.projection &&
-                      cache->last_view.horizontal_fov_deg == view.horizontal_fov_deg &&
-                      cache->last_view.metres_per_pixel == view.metres_per_pixel &&
-                      cache->last_upper_from_view == upper_from_view.matrix();
-    cache->last_view = view;
-    cache->last_view_size = Eigen::Vector2i(view.width, view.height);
-    cache->last_upper_from_view = upper_from_view.matrix();
+  if (!cached) {
     if (!held) {
       cache->raster.Draw(dome_, view, upper_from_view.inverse().cast<float>());
+      cache->raster_holds_dome = true;
       RenderDirect(frame, upper_from_view, view, options, depth, rgb, &cache->raster);
       finish();
       return;
     }
-    // Held: the previous frame was this view, drawn from the raster, which is still current.
+    // Held: the previous frame was this view. The cache takes its dome triangles from the
+    // raster, which holds them unless that frame drew the machine into it instead.
+    if (!cache->raster_holds_dome) {
+      cache->raster.Draw(dome_, view, upper_from_view.inverse().cast<float>());
+      cache->raster_holds_dome = true;
+    }
     BuildViewCache(view, upper_from_view, cache);
   }
   RenderCached(frame, options, depth, cache, rgb);

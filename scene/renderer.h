@@ -80,7 +80,8 @@ struct ViewCache {
   std::vector<std::uint32_t> body_rgb;
   std::vector<float> body_depth;  // ray distance to that hit, +inf elsewhere
   std::vector<std::uint8_t> tile_moving;  // per frame scratch: tiles the moving links can cover
-  DomeRaster raster;                      // scratch: the dome drawn into the newest view
+  DomeRaster raster;                      // scratch: the dome (or the machine) drawn into the newest view
+  bool raster_holds_dome = false;         // the dome, for the view of last_view
   DepthLayerImage depth_layer;            // scratch: the depth mesh drawn into the newest view
   // The view of the newest frame, to tell a viewer that holds still from one that moves.
   VirtualCamera last_view;
@@ -158,7 +159,8 @@ class Renderer {
   // Renders into `rgb` (resized to the view, RGB8). The view must be valid.
   // With `cache` (one per viewer), dome hits and camera projections are reused across frames
   // while the view stays where it was in the upper frame. A view that changes every frame is
-  // drawn without it (the dome rasterised, not traced); one held for a second frame gets it.
+  // drawn without it (the dome rasterised, not traced, or with DomeSampling::kTexture from the
+  // frame's dome texture); one held for a second frame gets it, in either sampling.
   // The depth mesh is rasterised with a cache and traced (its Embree scene) without one.
   void Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
               cv::Mat* rgb, ViewCache* cache = nullptr) const;

@@ -220,6 +220,29 @@ TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
   EXPECT_GT((*frame)->texture[0]->tiles_filled(), 0);
   EXPECT_GT((*frame)->texture[1]->tiles_filled(), 0);  // each mode blends its own texture
 
+  // A view held still gets its view cache in either sampling: from the second frame on the
+  // texture path renders what the camera path renders, pixel for pixel, even though its first
+  // frame left the machine, not the dome, in the cache's raster.
+  {
+    auto view = scene::ViewPreset("rear", 400, 240);
+    scene::ViewCache through_texture, through_cameras;
+    scene::RenderOptions tex_options, cam_options;
+    tex_options.dome = scene::DomeSampling::kTexture;
+    for (int k = 0; k < 3; ++k) {
+      cv::Mat a, b, diff;
+      (*textured)->Render(**frame, *view, tex_options, &a, &through_texture);
+      (*textured)->Render(**frame, *view, cam_options, &b, &through_cameras);
+      cv::absdiff(a, b, diff);
+      const int differing = cv::countNonZero(diff.reshape(1));
+      if (k == 0) {
+        EXPECT_GT(differing, 0);  // moving: texture against cameras
+      } else {
+        EXPECT_EQ(differing, 0) << "frame " << k;
+      }
+    }
+    EXPECT_TRUE(through_texture.Matches(*view, view->parent_from_view));
+  }
+
   // Views through the texture rasterise the machine instead of tracing it: the same pixels.
   for (const char* preset : presets) {
     auto view = scene::ViewPreset(preset, 400, 240, 0.05);
