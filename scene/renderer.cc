@@ -1196,6 +1196,7 @@ void Renderer::TextureDomeTile(const PixelRays& rays, int x0, int y0, bool exact
     }
   }
 #else
+  (void)exact_distance;  // every pixel is exact here
   for (int i = 0; i < 16; ++i) {
     out->has_point[i] = 0;
     out->t[i] = inf;
