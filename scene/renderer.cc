@@ -945,6 +945,18 @@ int RecordUvShift(const Rig& rig) {
 
 }  // namespace
 
+void Renderer::WriteRecord(const DomeTile& dome, int i, float uv_scale, DomeSampleRecord* out) {
+  out->triangle = dome.prims[i];
+  for (int k = 0; k < std::min(dome.proj.count[i], DomeSampleRecord::kMaxCandidates); ++k) {
+    const TileProjections::Projection& p = dome.proj.p[i][k];
+    out->cameras = static_cast<std::uint16_t>((out->cameras & ~(0xF << (4 * k))) | (p.camera << (4 * k)));
+    out->levels = static_cast<std::uint8_t>(out->levels | (p.level << (2 * k)));
+    out->incidence[k] = static_cast<std::uint16_t>(p.incidence);
+    out->uv[2 * k] = static_cast<std::uint16_t>(RoundNonNegative(p.u * uv_scale));
+    out->uv[2 * k + 1] = static_cast<std::uint16_t>(RoundNonNegative(p.v * uv_scale));
+  }
+}
+
 void Renderer::BuildTextureRecords() {
   const int uv_shift = RecordUvShift(rig_);
   const float uv_scale = static_cast<float>(1 << uv_shift);
@@ -1008,16 +1020,7 @@ void Renderer::BuildTextureRecords() {
             for (int i = 0; i < 16; ++i) {
               const int tx = bx * kTile + i % kTile, ty = by * kTile + i / kTile;
               if (!dome.has_point[i] || tx >= grid.size || ty >= grid.size) continue;
-              DomeSampleRecord& out = grid.records[static_cast<size_t>(ty) * grid.size + tx];
-              out.triangle = dome.prims[i];
-              for (int k = 0; k < std::min(dome.proj.count[i], DomeSampleRecord::kMaxCandidates); ++k) {
-                const TileProjections::Projection& pr = dome.proj.p[i][k];
-                out.cameras = static_cast<std::uint16_t>((out.cameras & ~(0xF << (4 * k))) | (pr.camera << (4 * k)));
-                out.levels = static_cast<std::uint8_t>(out.levels | (pr.level << (2 * k)));
-                out.incidence[k] = static_cast<std::uint16_t>(pr.incidence);
-                out.uv[2 * k] = static_cast<std::uint16_t>(RoundNonNegative(pr.u * uv_scale));
-                out.uv[2 * k + 1] = static_cast<std::uint16_t>(RoundNonNegative(pr.v * uv_scale));
-              }
+              WriteRecord(dome, i, uv_scale, &grid.records[static_cast<size_t>(ty) * grid.size + tx]);
             }
           }
         }
@@ -1279,10 +1282,7 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
   const size_t n = static_cast<size_t>(view.width) * view.height;
   cache->view = view;
   cache->upper_from_view = upper_from_view.matrix();
-  int widest = 1;
-  for (const RigCamera& cam : rig_.cameras) widest = std::max({widest, cam.model.width(), cam.model.height()});
-  cache->uv_shift = 4;
-  while (cache->uv_shift > 0 && (widest << cache->uv_shift) > 0xFFFF) --cache->uv_shift;
+  cache->uv_shift = RecordUvShift(rig_);
   const float uv_scale = static_cast<float>(1 << cache->uv_shift);
   cache->dome.assign(n, ViewCache::DomePixel{});
   cache->body_rgb.assign(n, 0);
@@ -1307,17 +1307,8 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
         for (int i = 0; i < 16; ++i) {
           if (!dome.has_point[i]) continue;
           const size_t pixel = static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile;
-          ViewCache::DomePixel& out = cache->dome[pixel];
-          out.triangle = dome.prims[i];
+          WriteRecord(dome, i, uv_scale, &cache->dome[pixel]);
           cache->body_depth[pixel] = dome.t[i];
-          for (int k = 0; k < std::min(dome.proj.count[i], ViewCache::kMaxCandidates); ++k) {
-            const TileProjections::Projection& p = dome.proj.p[i][k];
-            out.cameras = static_cast<std::uint16_t>((out.cameras & ~(0xF << (4 * k))) | (p.camera << (4 * k)));
-            out.levels = static_cast<std::uint8_t>(out.levels | (p.level << (2 * k)));
-            out.incidence[k] = static_cast<std::uint16_t>(p.incidence);
-            out.uv[2 * k] = static_cast<std::uint16_t>(RoundNonNegative(p.u * uv_scale));
-            out.uv[2 * k + 1] = static_cast<std::uint16_t>(RoundNonNegative(p.v * uv_scale));
-          }
         }
         if (!cache->tile_moving[static_cast<size_t>(ty) * tiles_x + tx]) continue;
         // The body fixed in the upper frame does not move in this view: shade it once.

@@ -205,6 +205,8 @@ class Renderer {
   struct TileProjections;
   struct TilePacket;
   struct DomeTile;
+  // Pixel (or texel) i of a mapped tile as a record: its triangle and its best candidates.
+  static void WriteRecord(const DomeTile& tile, int i, float uv_scale, DomeSampleRecord* out);
   // Traces one tile's 16 rays against the dome (`packet` keeps them) and projects the hits.
   void TraceDomeTile(const PixelRays& rays, int x0, int y0, RTCIntersectContext* context, TilePacket* packet,
                      DomeTile* out) const;
