@@ -26,7 +26,8 @@
 //
 // The texture resamples the cameras once more than the direct path does, and the analytic dome
 // is the polygon mesh's exact surface (they differ by the mesh's chord sag on the wall,
-// millimetres): tests/sim/fidelity_test.cc measures what that costs against the simulator.
+// millimetres): tests/sim/ground_truth_test.cc and fidelity_test.cc measure what that costs
+// against the simulator.
 #pragma once
 
 #include <atomic>
