@@ -38,14 +38,13 @@ absl::StatusOr<DomeTextureLayout> DomeTextureLayout::Create(const DomeOptions& d
   l.wall_radius_ = static_cast<float>(dome.radius_m);
 
   // Ground: rho(r) in texels; past the fine radius the texel size is texel (r / r0)^2, so
-  // rho = rho0 + (r0 / texel) (1 - r0 / r), which meets the inner part with the same slope.
+  // rho = rho0 (2 - r0 / r) with rho0 = r0 / texel, which meets the inner part with the same slope.
   const double s0 = options.ground_texel_m;
   const double r0 = std::min(options.ground_fine_radius_m, dome.ground_radius_m);
   l.inv_texel_ = static_cast<float>(1.0 / s0);
   l.fine_r_ = static_cast<float>(r0);
   l.fine_r2_ = static_cast<float>(r0 * r0);
   l.rho_fine_ = static_cast<float>(r0 / s0);
-  l.rho_scale_ = static_cast<float>(r0 / s0);
   l.rim_rho_ = r0 / s0 + (r0 / s0) * (1.0 - r0 / dome.ground_radius_m);
   const double ground_size = 2.0 * std::ceil(l.rim_rho_ + kEdgeTexels + 1.0);
   // Wall: the octahedral square's area 4 holds the sphere's 4 pi R^2.
@@ -77,7 +76,7 @@ bool DomeTextureLayout::GroundPoint(double u, double v, Eigen::Vector3d* p) cons
   if (rho_c <= rho_fine_) {
     r = rho_c / inv_texel_;
   } else {
-    r = fine_r_ / (1.0 - (rho_c - rho_fine_) / rho_scale_);
+    r = fine_r_ / (2.0 - rho_c / rho_fine_);
   }
   r = std::min(r, static_cast<double>(ground_radius_) * (1.0 - 1e-5));
   if (rho < 1e-9) {

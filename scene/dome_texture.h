@@ -96,7 +96,7 @@ class DomeTextureLayout {
     float k = inv_texel_;
     if (r2 > fine_r2_) {
       const float r = std::sqrt(r2);
-      k = (rho_fine_ + rho_scale_ * (1.0f - fine_r_ / r)) / r;
+      k = rho_fine_ * (2.0f - fine_r_ / r) / r;
     }
     *u = ground_centre_ + x * k;
     *v = ground_centre_ + y * k;
@@ -133,7 +133,6 @@ class DomeTextureLayout {
   float inv_texel() const { return inv_texel_; }
   float fine_radius() const { return fine_r_; }
   float rho_fine() const { return rho_fine_; }
-  float rho_scale() const { return rho_scale_; }
   float ground_centre() const { return ground_centre_; }
   float wall_half_size() const { return wall_half_size_; }
 
@@ -141,8 +140,9 @@ class DomeTextureLayout {
   DomeTextureOptions options_;
   Grid grids_[2][kLevels];
   float ground_radius_ = 0, wall_centre_z_ = 0, wall_radius_ = 0;
-  // Ground: rho(r) = r / texel up to the fine radius, rho_fine + rho_scale (1 - fine_r / r) beyond.
-  float inv_texel_ = 0, fine_r_ = 0, fine_r2_ = 0, rho_fine_ = 0, rho_scale_ = 0, ground_centre_ = 0;
+  // Ground: rho(r) = r / texel up to the fine radius r0, rho0 (2 - r0 / r) beyond, with
+  // rho0 = r0 / texel (rho_fine_).
+  float inv_texel_ = 0, fine_r_ = 0, fine_r2_ = 0, rho_fine_ = 0, ground_centre_ = 0;
   float wall_half_size_ = 0;
   double rim_rho_ = 0;
 };

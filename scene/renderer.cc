@@ -1113,13 +1113,13 @@ void Renderer::TextureDomeTile(const PixelRays& rays, int x0, int y0, bool exact
     const __m128 t = _mm_min_ps(t_ground, t_wall);
     const __m128 hx = _mm_add_ps(ox, _mm_mul_ps(t, dx)), hy = _mm_add_ps(oy, _mm_mul_ps(t, dy));
     const __m128 hz = _mm_sub_ps(_mm_add_ps(oz, _mm_mul_ps(t, dz)), _mm_set1_ps(cz));
-    // Ground map: rho(r) / r = (A - B / r) / r, 1 / r from rsqrt and one Newton step.
+    // Ground map: rho(r) / r = (2 rho0 - rho0 r0 / r) / r, 1 / r from rsqrt and one Newton step.
     const __m128 r2 = _mm_max_ps(_mm_add_ps(_mm_mul_ps(hx, hx), _mm_mul_ps(hy, hy)), _mm_set1_ps(1e-12f));
     __m128 inv_r = _mm_rsqrt_ps(r2);
     inv_r = _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(0.5f), inv_r),
                        _mm_sub_ps(_mm_set1_ps(3.0f), _mm_mul_ps(_mm_mul_ps(r2, inv_r), inv_r)));
-    const __m128 k_outer = _mm_mul_ps(_mm_sub_ps(_mm_set1_ps(tex.rho_fine() + tex.rho_scale()),
-                                                 _mm_mul_ps(_mm_set1_ps(tex.rho_scale() * tex.fine_radius()), inv_r)),
+    const __m128 k_outer = _mm_mul_ps(_mm_sub_ps(_mm_set1_ps(2.0f * tex.rho_fine()),
+                                                 _mm_mul_ps(_mm_set1_ps(tex.rho_fine() * tex.fine_radius()), inv_r)),
                                       inv_r);
     const __m128 k = _mm_blendv_ps(_mm_set1_ps(tex.inv_texel()), k_outer, _mm_cmpgt_ps(r2, _mm_set1_ps(tex.fine_radius() * tex.fine_radius())));
     const __m128 gc = _mm_set1_ps(tex.ground_centre());

@@ -74,16 +74,14 @@ TEST_F(FidelityTest, ArmRemovalRestoresWhatAnUnblockedCameraSees) {
 // The same through the dome texture (the daemon's default): the frame's camera masks are
 // applied when its texels are blended.
 TEST_F(FidelityTest, ArmRemovalHoldsThroughTheDomeTexture) {
-  scene::RendererOptions with_texture;
-  with_texture.dome_texture = true;
-  auto textured = scene::Renderer::Create(*rig_, device_, with_texture);
-  ASSERT_TRUE(textured.ok()) << textured.status();
-  const FidelityReport total = OverTheCycle(*sim_, **textured, scene::RenderMode::kProposed, scene::DomeSampling::kTexture);
+  auto textured = MakeTexturedRenderer();
+  ASSERT_NE(textured, nullptr);
+  const FidelityReport total = OverTheCycle(*sim_, *textured, scene::RenderMode::kProposed, scene::DomeSampling::kTexture);
   Print("proposed through the dome texture, all instants", 0.0, total);
   EXPECT_GT(total.occluded_px, 5000);
   EXPECT_GE(total.recovered_share_of_recoverable, 0.95);
   EXPECT_LT(total.remnant_share, 0.005);
-  const FidelityReport off = OverTheCycle(*sim_, **textured, scene::RenderMode::kConventional, scene::DomeSampling::kTexture);
+  const FidelityReport off = OverTheCycle(*sim_, *textured, scene::RenderMode::kConventional, scene::DomeSampling::kTexture);
   EXPECT_LT(off.recovered_share_of_recoverable, 0.5);
   EXPECT_GT(off.remnant_share, 0.5);
 }
@@ -185,14 +183,12 @@ TEST_F(FidelityTest, MachineIsDrawnWhereTheTruthSeesIt) {
 // views straight from the cameras (a little softer), in every mode and arm style, and renders
 // that blend the same frame's tiles concurrently get what one render alone gets.
 TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
-  scene::RendererOptions with_texture;
-  with_texture.dome_texture = true;
-  auto textured = scene::Renderer::Create(*rig_, device_, with_texture);
-  ASSERT_TRUE(textured.ok()) << textured.status();
+  auto textured = MakeTexturedRenderer();
+  ASSERT_NE(textured, nullptr);
   const scene::JointAngles angles = DiggingCycle::At(7.5);
   auto images = sim_->RenderCameras(angles);
   ASSERT_TRUE(images.ok());
-  auto frame = (*textured)->PrepareFrame(angles, *images);
+  auto frame = textured->PrepareFrame(angles, *images);
   ASSERT_TRUE(frame.ok());
   const char* presets[] = {"rear", "birdseye", "front-high", "operator"};
   for (const char* preset : presets) {
@@ -202,9 +198,9 @@ TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
       for (auto arm : {scene::ArmStyle::kSolid, scene::ArmStyle::kGhost}) {
         scene::RenderOptions options{mode, arm};
         cv::Mat cameras, texture, diff, gc, gt, ncc;
-        (*textured)->Render(**frame, *view, options, &cameras);
+        textured->Render(**frame, *view, options, &cameras);
         options.dome = scene::DomeSampling::kTexture;
-        (*textured)->Render(**frame, *view, options, &texture);
+        textured->Render(**frame, *view, options, &texture);
         cv::absdiff(cameras, texture, diff);
         cv::cvtColor(cameras, gc, cv::COLOR_RGB2GRAY);
         cv::cvtColor(texture, gt, cv::COLOR_RGB2GRAY);
@@ -230,8 +226,8 @@ TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
     tex_options.dome = scene::DomeSampling::kTexture;
     for (int k = 0; k < 3; ++k) {
       cv::Mat a, b, diff;
-      (*textured)->Render(**frame, *view, tex_options, &a, &through_texture);
-      (*textured)->Render(**frame, *view, cam_options, &b, &through_cameras);
+      textured->Render(**frame, *view, tex_options, &a, &through_texture);
+      textured->Render(**frame, *view, cam_options, &b, &through_cameras);
       cv::absdiff(a, b, diff);
       const int differing = cv::countNonZero(diff.reshape(1));
       if (k == 0) {
@@ -251,9 +247,9 @@ TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
       scene::RenderOptions options{scene::RenderMode::kProposed, scene::ArmStyle::kSolid};
       options.dome = k ? scene::DomeSampling::kTexture : scene::DomeSampling::kCameras;
       cv::Mat solid, hidden, diff;
-      (*textured)->Render(**frame, *view, options, &solid);
+      textured->Render(**frame, *view, options, &solid);
       options.arm = scene::ArmStyle::kHidden;
-      (*textured)->Render(**frame, *view, options, &hidden);
+      textured->Render(**frame, *view, options, &hidden);
       cv::absdiff(solid, hidden, diff);
       cv::cvtColor(diff, drawn[k], cv::COLOR_RGB2GRAY);
       drawn[k] = drawn[k] > 0;
@@ -266,8 +262,8 @@ TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
 
   // Four renders at once on a fresh frame, each view twice (the second reads what the others
   // blended), against one render at a time on another fresh frame.
-  auto concurrent = (*textured)->PrepareFrame(angles, *images);
-  auto alone = (*textured)->PrepareFrame(angles, *images);
+  auto concurrent = textured->PrepareFrame(angles, *images);
+  auto alone = textured->PrepareFrame(angles, *images);
   ASSERT_TRUE(concurrent.ok() && alone.ok());
   scene::RenderOptions options;
   options.dome = scene::DomeSampling::kTexture;
@@ -276,13 +272,13 @@ TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
   for (int i = 0; i < 4; ++i) {
     threads.emplace_back([&, i] {
       auto view = scene::ViewPreset(presets[i], 400, 240, 0.05);
-      for (int k = 0; k < 2; ++k) (*textured)->Render(**concurrent, *view, options, &together[i]);
+      for (int k = 0; k < 2; ++k) textured->Render(**concurrent, *view, options, &together[i]);
     });
   }
   for (auto& t : threads) t.join();
   for (int i = 0; i < 4; ++i) {
     cv::Mat one, diff;
-    (*textured)->Render(**alone, *scene::ViewPreset(presets[i], 400, 240, 0.05), options, &one);
+    textured->Render(**alone, *scene::ViewPreset(presets[i], 400, 240, 0.05), options, &one);
     cv::absdiff(one, together[i], diff);
     EXPECT_EQ(cv::countNonZero(diff.reshape(1)), 0) << presets[i];
   }

@@ -98,23 +98,21 @@ TEST_F(GroundTruthTest, ClothCornersLandWithinAPixelOfTheirTruePlace) {
 // The daemon's default: the dome texture, blended once per frame, resamples the cameras once
 // more. The same targets hold through it.
 TEST_F(GroundTruthTest, TheDomeTextureKeepsTheGroundAndTheClothInPlace) {
-  scene::RendererOptions with_texture;
-  with_texture.dome_texture = true;
-  auto textured = scene::Renderer::Create(*rig_, device_, with_texture);
-  ASSERT_TRUE(textured.ok()) << textured.status();
+  auto textured = MakeTexturedRenderer();
+  ASSERT_NE(textured, nullptr);
   FidelityOptions options;
   options.time_s = 4.0;
   options.size_px = 400;
   options.metres_per_pixel = 0.02;
   options.dome = scene::DomeSampling::kTexture;
-  auto report = EvaluateFidelity(*sim_, **textured, options);
+  auto report = EvaluateFidelity(*sim_, *textured, options);
   ASSERT_TRUE(report.ok()) << report.status();
   std::printf("dome texture: NCC %.4f over %ld px\n", report->ncc, report->ncc_px);
   EXPECT_GT(report->ncc_px, 30000);
   EXPECT_GE(report->ncc, 0.98);
 
   ClothCorners c;
-  MeasureClothCorners(*sim_, **textured, scene::DomeSampling::kTexture, &c);
+  MeasureClothCorners(*sim_, *textured, scene::DomeSampling::kTexture, &c);
   EXPECT_EQ(c.found, c.expected);
   EXPECT_LT(c.worst_px, 1.0);
   // Without a texture the renderer falls back to the cameras: the same numbers as above.

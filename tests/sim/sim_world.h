@@ -27,6 +27,14 @@ class SimWorldTest : public ::testing::Test {
     ASSERT_TRUE(renderer.ok()) << renderer.status();
     renderer_ = std::move(*renderer);
   }
+  // A second renderer on the same rig with the dome texture (a second to build its records).
+  static std::unique_ptr<scene::Renderer> MakeTexturedRenderer() {
+    scene::RendererOptions with_texture;
+    with_texture.dome_texture = true;
+    auto renderer = scene::Renderer::Create(*rig_, device_, with_texture);
+    EXPECT_TRUE(renderer.ok()) << renderer.status();
+    return renderer.ok() ? std::move(*renderer) : nullptr;
+  }
   static void TearDownTestSuite() {
     renderer_.reset();
     sim_.reset();
