@@ -12,6 +12,7 @@
 #include <cstdlib>
 #include <map>
 #include <memory>
+#include <string>
 
 #include <benchmark/benchmark.h>
 #include <tbb/global_control.h>
@@ -429,7 +430,9 @@ int main(int argc, char** argv) {
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();
-  excaview::PrintRatios();
+  // EXCAVIEW_BENCH_RATIOS=0 skips the side-by-side ratios (for profiling one benchmark).
+  const char* ratios = std::getenv("EXCAVIEW_BENCH_RATIOS");
+  if (ratios == nullptr || std::string(ratios) != "0") excaview::PrintRatios();
   benchmark::Shutdown();
   return 0;
 }
