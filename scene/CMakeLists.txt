@@ -26,10 +26,11 @@ target_link_libraries(excaview_scene
   PRIVATE excaview_warnings assimp::assimp tinyxml2::tinyxml2 yaml-cpp PkgConfig::TURBOJPEG
           absl::strings)
 
-# The renderer's texture sampling uses SSSE3/SSE4.1 (x86-64-v2, every x86-64 server CPU since
-# about 2009) when the compiler targets them; elsewhere it falls back to plain C++.
+# The renderer's texture sampling and the raster's depth test use SSSE3/SSE4.1 (x86-64-v2,
+# every x86-64 server CPU since about 2009) when the compiler targets them; elsewhere they fall
+# back to plain C++.
 include(CheckCXXCompilerFlag)
 check_cxx_compiler_flag(-march=x86-64-v2 EXCAVIEW_HAS_X86_64_V2)
 if(EXCAVIEW_HAS_X86_64_V2 AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
-  set_source_files_properties(renderer.cc PROPERTIES COMPILE_OPTIONS -march=x86-64-v2)
+  set_source_files_properties(renderer.cc dome_raster.cc PROPERTIES COMPILE_OPTIONS -march=x86-64-v2)
 endif()

@@ -1,5 +1,9 @@
 #include "scene/dome_raster.h"
 
+#if defined(__SSE4_1__)
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -183,11 +187,55 @@ void DomeRaster::ScanBand(int band) {
       step_x[i] = -dy * 256;
       step_y[i] = dx * 256;
     }
+    // A wide triangle leaves much of its box empty: its rows are cut to the pixels inside all
+    // three edges first, and only the depth test runs per pixel.
+    const bool spans = !box_scan_only_ && s.x1 - s.x0 + 1 >= kSpanMinWidth;
     for (int y = y0; y <= y1; ++y) {
-      std::int64_t e0 = e_row[0], e1 = e_row[1], e2 = e_row[2];
       const float row_depth = s.depth_b * (y + 0.5f) + s.depth_c;
       std::uint32_t* tri = triangle_.data() + static_cast<size_t>(y) * width_;
       float* near = nearness_.data() + static_cast<size_t>(y) * width_;
+      if (spans) {
+        // E_i(x0 + k) = e_row[i] + k step_x[i] > 0 for k in [lo, hi], exactly.
+        std::int64_t lo = 0, hi = s.x1 - s.x0;
+        for (int i = 0; i < 3 && lo <= hi; ++i) {
+          const std::int64_t e = e_row[i], sx = step_x[i];
+          if (sx > 0) {
+            if (e <= 0) lo = std::max(lo, -e / sx + 1);
+          } else if (sx < 0) {
+            if (e <= 0) hi = -1;
+            else hi = std::min(hi, (e - 1) / -sx);
+          } else if (e <= 0) {
+            hi = -1;
+          }
+        }
+        for (int i = 0; i < 3; ++i) e_row[i] += step_y[i];
+        if (lo > hi) continue;
+        int x = s.x0 + static_cast<int>(lo);
+        const int x_end = s.x0 + static_cast<int>(hi);
+#if defined(__SSE4_1__)
+        // Four pixels at a time, the same float operations as one at a time.
+        const __m128 da = _mm_set1_ps(s.depth_a), rd = _mm_set1_ps(row_depth), half = _mm_set1_ps(0.5f);
+        const __m128i id = _mm_set1_epi32(static_cast<int>(s.triangle));
+        for (; x + 3 <= x_end; x += 4) {
+          const __m128 px = _mm_add_ps(_mm_cvtepi32_ps(_mm_add_epi32(_mm_set1_epi32(x), _mm_setr_epi32(0, 1, 2, 3))), half);
+          const __m128 d = _mm_add_ps(_mm_mul_ps(da, px), rd);
+          const __m128 n = _mm_loadu_ps(near + x);
+          const __m128 win = _mm_cmpgt_ps(d, n);
+          _mm_storeu_ps(near + x, _mm_blendv_ps(n, d, win));
+          const __m128i t = _mm_loadu_si128(reinterpret_cast<const __m128i*>(tri + x));
+          _mm_storeu_si128(reinterpret_cast<__m128i*>(tri + x), _mm_blendv_epi8(t, id, _mm_castps_si128(win)));
+        }
+#endif
+        for (; x <= x_end; ++x) {
+          const float d = s.depth_a * (x + 0.5f) + row_depth;
+          if (d > near[x]) {
+            near[x] = d;
+            tri[x] = s.triangle;
+          }
+        }
+        continue;
+      }
+      std::int64_t e0 = e_row[0], e1 = e_row[1], e2 = e_row[2];
       for (int x = s.x0; x <= s.x1; ++x) {
         // Without branches: most triangles are a pixel or two across, and whether a pixel is
         // inside is a coin toss the branch predictor loses.

@@ -46,6 +46,9 @@ class DomeRaster {
     bool empty() const { return x0 > x1 || y0 > y1; }
   };
   const PixelBounds& bounds() const { return bounds_; }
+  // Scans every triangle's whole bounding box with the edge tests per pixel, as narrow ones
+  // always are: the reference that wide triangles' exact row spans must match (tests).
+  void set_box_scan_only(bool on) { box_scan_only_ = on; }
   // Memory held by its buffers (their capacity), bytes.
   size_t Bytes() const;
 
@@ -90,6 +93,9 @@ class DomeRaster {
   std::vector<float> nearness_;
   PixelBounds bounds_;
   static constexpr int kBandRows = 16;
+  // Triangles whose box is at least this many pixels wide are scanned in exact row spans.
+  static constexpr int kSpanMinWidth = 8;
+  bool box_scan_only_ = false;
 };
 
 }  // namespace excaview::scene

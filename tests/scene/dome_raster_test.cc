@@ -3,6 +3,8 @@
 // views that look along the ground and views whose near triangles must be clipped.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <random>
 #include <set>
 
 #include "scene/dome.h"
@@ -183,6 +185,60 @@ TEST_F(DomeRasterTest, ARedrawClearsWhatTheLastDrawLeft) {
   reused.Draw(dome_, second, second.parent_from_view.inverse().cast<float>());
   const DomeRaster::PixelBounds& b = reused.bounds();
   EXPECT_LT((b.x1 - b.x0 + 1) * (b.y1 - b.y0 + 1), second.width * second.height * 3 / 4);
+}
+
+}  // namespace
+}  // namespace excaview::scene
+
+namespace excaview::scene {
+namespace {
+
+TEST(DomeRasterSpans, WideTrianglesCoverExactlyWhatTheBoxScanCovers) {
+  // Wide triangles are scanned in row spans cut by their edge functions; the spans must give
+  // the pixels, ties and depth winners of the per-pixel edge tests bit for bit. Random
+  // overlapping triangles of every size and slope (slivers included), some reaching past the
+  // view's edges, some seen edge-on.
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> xy(-6.0f, 6.0f), z(3.0f, 12.0f), size(0.01f, 5.0f);
+  std::vector<Eigen::Vector3f> positions;
+  std::vector<std::uint32_t> indices;
+  for (int t = 0; t < 600; ++t) {
+    const Eigen::Vector3f c(xy(rng), xy(rng), z(rng));
+    const float s = size(rng);
+    for (int k = 0; k < 3; ++k) {
+      positions.push_back(c + s * Eigen::Vector3f(xy(rng), xy(rng), 0.2f * xy(rng)) / 6.0f);
+      indices.push_back(static_cast<std::uint32_t>(positions.size() - 1));
+    }
+  }
+  // Shared edges: a fan of thin triangles around one vertex, and a strip.
+  const std::uint32_t hub = static_cast<std::uint32_t>(positions.size());
+  positions.push_back({0.3f, -0.2f, 5.0f});
+  for (int k = 0; k <= 40; ++k) {
+    const float a = 2.0f * static_cast<float>(M_PI) * k / 40.0f;
+    positions.push_back({0.3f + 3.0f * std::cos(a), -0.2f + 2.0f * std::sin(a), 5.0f + 0.5f * std::sin(3 * a)});
+  }
+  for (std::uint32_t k = 0; k < 40; ++k) {
+    indices.insert(indices.end(), {hub, hub + 1 + k, hub + 2 + k});
+  }
+  VirtualCamera view;
+  view.width = 320;
+  view.height = 200;
+  view.horizontal_fov_deg = 80;
+  const Eigen::Isometry3f view_from_mesh = Eigen::Isometry3f::Identity();
+  DomeRaster spans, box;
+  box.set_box_scan_only(true);
+  spans.Draw(positions, indices, view, view_from_mesh);
+  box.Draw(positions, indices, view, view_from_mesh);
+  int drawn = 0;
+  for (std::uint32_t t : box.triangles()) drawn += t != DomeRaster::kNoTriangle;
+  EXPECT_GT(drawn, view.width * view.height / 2);  // the test covers most of the view
+  EXPECT_EQ(spans.triangles(), box.triangles());
+  // The same for an orthographic view, and for a redraw into the same rasters.
+  view.projection = Projection::kOrthographic;
+  view.metres_per_pixel = 0.04;
+  spans.Draw(positions, indices, view, view_from_mesh);
+  box.Draw(positions, indices, view, view_from_mesh);
+  EXPECT_EQ(spans.triangles(), box.triangles());
 }
 
 }  // namespace
