@@ -90,6 +90,8 @@ class DepthLayerImage {
   // Distance along the pixel's ray (PixelRays, metres) to the mesh where the coverage is not
   // 0, +infinity elsewhere.
   float distance(size_t pixel) const { return distance_[pixel]; }
+  // Every pixel outside these has coverage 0.
+  const DomeRaster::PixelBounds& written() const { return written_; }
   // Memory it holds, bytes: its picture. The raster it draws with is shared scratch, one per
   // core for all views, held only while drawing.
   size_t Bytes() const { return rgba_.capacity() * sizeof(std::uint32_t) + distance_.capacity() * sizeof(float); }

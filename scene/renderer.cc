@@ -87,6 +87,100 @@ inline void BilinearRgba(const std::uint32_t* p, int stride, int fx, int fy, std
 #endif
 }
 
+#if defined(__SSSE3__) && defined(__SSE4_1__)
+// The analytic dome (ground disk and wall sphere, either face) under four pixels (px, py:
+// positions relative to the view's centre), without branches: both surfaces and both texture
+// maps are evaluated for every lane and the nearer hit selected. The directions stay
+// unnormalised (hit points do not need it); the distance along the unit ray comes from their
+// length.
+struct DomeLanes {
+  __m128 t, u, v;  // distance along the unit ray, level-0 texture coordinates
+  int hit, ground, octant[3];  // movemasks: hit, on the ground, signs of the wall point
+};
+inline DomeLanes EvalDome(const PixelRays& rays, const DomeTextureLayout& tex, __m128 px, __m128 py) {
+  const float rg2 = tex.ground_radius() * tex.ground_radius();
+  const float cz = tex.wall_centre_z(), R2 = tex.wall_radius() * tex.wall_radius();
+  const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.0f), vinf = _mm_set1_ps(std::numeric_limits<float>::infinity());
+  const __m128 sign_bit = _mm_set1_ps(-0.0f);
+  auto abs_ps = [&](__m128 a) { return _mm_andnot_ps(sign_bit, a); };
+  auto copysign1 = [&](__m128 a) { return _mm_or_ps(one, _mm_and_ps(sign_bit, a)); };  // +-1 by a's sign
+  const Eigen::Matrix3f& R = rays.rot;
+  __m128 ox, oy, oz, dx, dy, dz, len;
+  auto lin = [&](int r, __m128 a, __m128 b, __m128 c) {
+    return _mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_set1_ps(R(r, 0)), a), _mm_mul_ps(_mm_set1_ps(R(r, 1)), b)),
+                      _mm_mul_ps(_mm_set1_ps(R(r, 2)), c));
+  };
+  if (rays.pinhole) {
+    const __m128 f = _mm_set1_ps(rays.focal);
+    dx = lin(0, px, py, f); dy = lin(1, px, py, f); dz = lin(2, px, py, f);
+    len = _mm_sqrt_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz)));
+    ox = _mm_set1_ps(rays.trans.x()); oy = _mm_set1_ps(rays.trans.y()); oz = _mm_set1_ps(rays.trans.z());
+  } else {
+    const __m128 m = _mm_set1_ps(rays.mpp);
+    const __m128 a = _mm_mul_ps(px, m), b = _mm_mul_ps(py, m);
+    ox = _mm_add_ps(lin(0, a, b, zero), _mm_set1_ps(rays.trans.x()));
+    oy = _mm_add_ps(lin(1, a, b, zero), _mm_set1_ps(rays.trans.y()));
+    oz = _mm_add_ps(lin(2, a, b, zero), _mm_set1_ps(rays.trans.z()));
+    dx = _mm_set1_ps(R(0, 2)); dy = _mm_set1_ps(R(1, 2)); dz = _mm_set1_ps(R(2, 2));
+    len = one;
+  }
+  // Ground disk (a ray along the ground never meets it: t is then inf or NaN and fails).
+  const __m128 tg = _mm_div_ps(_mm_sub_ps(zero, oz), dz);
+  const __m128 gx = _mm_add_ps(ox, _mm_mul_ps(tg, dx)), gy = _mm_add_ps(oy, _mm_mul_ps(tg, dy));
+  const __m128 on_ground = _mm_and_ps(_mm_cmpgt_ps(tg, zero),
+                                      _mm_cmple_ps(_mm_add_ps(_mm_mul_ps(gx, gx), _mm_mul_ps(gy, gy)), _mm_set1_ps(rg2)));
+  const __m128 t_ground = _mm_blendv_ps(vinf, tg, on_ground);
+  // Wall sphere, |o + t D - c|^2 = R^2 with a = |D|^2: t = (-b -+ sqrt(b^2 - a q)) / a; the
+  // nearer root above the ground, else the farther.
+  const __m128 ocz = _mm_sub_ps(oz, _mm_set1_ps(cz));
+  const __m128 a2 = _mm_mul_ps(len, len), inv_a2 = _mm_div_ps(one, a2);
+  const __m128 b = _mm_add_ps(_mm_add_ps(_mm_mul_ps(ox, dx), _mm_mul_ps(oy, dy)), _mm_mul_ps(ocz, dz));
+  const __m128 q = _mm_sub_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(ox, ox), _mm_mul_ps(oy, oy)), _mm_mul_ps(ocz, ocz)), _mm_set1_ps(R2));
+  const __m128 disc = _mm_sub_ps(_mm_mul_ps(b, b), _mm_mul_ps(a2, q));
+  const __m128 sq = _mm_sqrt_ps(_mm_max_ps(disc, zero));
+  const __m128 t1 = _mm_mul_ps(_mm_sub_ps(_mm_sub_ps(zero, b), sq), inv_a2);
+  const __m128 t2 = _mm_mul_ps(_mm_sub_ps(sq, b), inv_a2);
+  const __m128 real = _mm_cmpge_ps(disc, zero);
+  auto wall_ok = [&](__m128 t) {
+    return _mm_and_ps(_mm_and_ps(real, _mm_cmpgt_ps(t, zero)), _mm_cmpge_ps(_mm_add_ps(oz, _mm_mul_ps(t, dz)), zero));
+  };
+  const __m128 t_wall = _mm_blendv_ps(_mm_blendv_ps(vinf, t2, wall_ok(t2)), t1, wall_ok(t1));
+  const __m128 ground = _mm_cmple_ps(t_ground, t_wall);
+  const __m128 t = _mm_min_ps(t_ground, t_wall);
+  const __m128 hx = _mm_add_ps(ox, _mm_mul_ps(t, dx)), hy = _mm_add_ps(oy, _mm_mul_ps(t, dy));
+  const __m128 hz = _mm_sub_ps(_mm_add_ps(oz, _mm_mul_ps(t, dz)), _mm_set1_ps(cz));
+  // Ground map: rho(r) / r = (2 rho0 - rho0 r0 / r) / r, 1 / r from rsqrt and one Newton step.
+  const __m128 r2 = _mm_max_ps(_mm_add_ps(_mm_mul_ps(hx, hx), _mm_mul_ps(hy, hy)), _mm_set1_ps(1e-12f));
+  __m128 inv_r = _mm_rsqrt_ps(r2);
+  inv_r = _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(0.5f), inv_r),
+                     _mm_sub_ps(_mm_set1_ps(3.0f), _mm_mul_ps(_mm_mul_ps(r2, inv_r), inv_r)));
+  const __m128 k_outer = _mm_mul_ps(_mm_sub_ps(_mm_set1_ps(2.0f * tex.rho_fine()),
+                                               _mm_mul_ps(_mm_set1_ps(tex.rho_fine() * tex.fine_radius()), inv_r)),
+                                    inv_r);
+  const __m128 k = _mm_blendv_ps(_mm_set1_ps(tex.inv_texel()), k_outer, _mm_cmpgt_ps(r2, _mm_set1_ps(tex.fine_radius() * tex.fine_radius())));
+  const __m128 gc = _mm_set1_ps(tex.ground_centre());
+  const __m128 ug = _mm_add_ps(gc, _mm_mul_ps(hx, k)), vg = _mm_add_ps(gc, _mm_mul_ps(hy, k));
+  // Wall map: octahedral, the lower half folded outwards.
+  const __m128 l1 = _mm_div_ps(one, _mm_max_ps(_mm_add_ps(_mm_add_ps(abs_ps(hx), abs_ps(hy)), abs_ps(hz)), _mm_set1_ps(1e-12f)));
+  const __m128 nx = _mm_mul_ps(hx, l1), ny = _mm_mul_ps(hy, l1);
+  const __m128 below = _mm_cmplt_ps(hz, zero);
+  const __m128 fx = _mm_blendv_ps(nx, _mm_mul_ps(_mm_sub_ps(one, abs_ps(ny)), copysign1(nx)), below);
+  const __m128 fy = _mm_blendv_ps(ny, _mm_mul_ps(_mm_sub_ps(one, abs_ps(nx)), copysign1(ny)), below);
+  const __m128 wh = _mm_set1_ps(tex.wall_half_size());
+  const __m128 uw = _mm_mul_ps(_mm_add_ps(fx, one), wh), vw = _mm_mul_ps(_mm_add_ps(fy, one), wh);
+  DomeLanes l;
+  l.t = _mm_mul_ps(t, len);
+  l.u = _mm_blendv_ps(uw, ug, ground);
+  l.v = _mm_blendv_ps(vw, vg, ground);
+  l.hit = _mm_movemask_ps(_mm_cmplt_ps(t, vinf));
+  l.ground = _mm_movemask_ps(ground);
+  l.octant[0] = _mm_movemask_ps(hx);
+  l.octant[1] = _mm_movemask_ps(hy);
+  l.octant[2] = _mm_movemask_ps(hz);
+  return l;
+}
+#endif
+
 // A camera chosen for a dome point: its pixel in 1/16 px and its incidence in ViewCache units.
 struct Pick {
   int camera = -1;
@@ -642,16 +736,19 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     return false;
   };
 
-  const int tiles_x = (view.width + kTile - 1) / kTile;
-  const int tiles_y = (view.height + kTile - 1) / kTile;
-  tbb::parallel_for(tbb::blocked_range<int>(0, tiles_y, 2), [&](const tbb::blocked_range<int>& tile_rows) {
+  // Per thread: one tile's packet, dome hits and texture places.
+  struct Scratch {
     RTCIntersectContext context;
     TilePacket packet;
     DomeTile dome;
     TextureTile tex;
-    for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty) {
-      for (int tx = 0; tx < tiles_x; ++tx) {
-        const int x0 = tx * kTile, y0 = ty * kTile;
+  };
+  // One 4 x 4 tile with its top-left pixel at (x0, y0).
+  auto shade_tile = [&](int x0, int y0, Scratch& scratch) {
+        RTCIntersectContext& context = scratch.context;
+        TilePacket& packet = scratch.packet;
+        DomeTile& dome = scratch.dome;
+        TextureTile& tex = scratch.tex;
         bool machine_tile = false;
         if (machine_raster != nullptr) {
           for (int i = 0; i < 16 && !machine_tile; ++i) {
@@ -794,9 +891,142 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
             for (int ch = 0; ch < 3; ++ch) out[ch] = Mix8(out[ch], behind[ch], ghost);
           }
         }
+  };
+
+  if (texture != nullptr) {
+    // Through the texture, most of a view is the dome alone and smooth: such blocks of 8 x 8
+    // pixels take their texture coordinates from their corners, the rest goes tile by tile.
+    constexpr int B = kTextureBlock;
+    auto overlap = [](const DomeRaster::PixelBounds& b, int x0, int y0) {
+      return !b.empty() && x0 <= b.x1 && x0 + B - 1 >= b.x0 && y0 <= b.y1 && y0 + B - 1 >= b.y0;
+    };
+    // Whether the machine or the depth mesh may cover a pixel of the block.
+    auto covered = [&](int x0, int y0) {
+      if (machine_raster != nullptr) {
+        if (overlap(machine_raster->bounds(), x0, y0)) {
+          for (int y = y0; y < y0 + B; ++y)
+            for (int x = x0; x < x0 + B; ++x)
+              if (machine_raster->TriangleAt(x, y) != DomeRaster::kNoTriangle) return true;
+        }
+      } else if (draw_machine && machine_can_cover(x0, y0, x0 + B - 1, y0 + B - 1)) {
+        return true;
       }
-    }
+      if (depth != nullptr && overlap(depth->written(), x0, y0)) {
+        for (int y = y0; y < y0 + B; ++y)
+          for (int x = x0; x < x0 + B; ++x)
+            if ((depth->rgba(static_cast<size_t>(y) * view.width + x) >> 24) != 0) return true;
+      }
+      return false;
+    };
+    const int blocks_x = (view.width + B - 1) / B, blocks_y = (view.height + B - 1) / B;
+    tbb::parallel_for(tbb::blocked_range<int>(0, blocks_y), [&](const tbb::blocked_range<int>& block_rows) {
+      Scratch scratch;
+      for (int by = block_rows.begin(); by != block_rows.end(); ++by) {
+        for (int bx = 0; bx < blocks_x; ++bx) {
+          const int x0 = bx * B, y0 = by * B;
+          if (x0 + B <= view.width && y0 + B <= view.height && !covered(x0, y0) &&
+              ShadeSmoothTextureBlock(frame, options.mode, *texture, rays, x0, y0, rgb))
+            continue;
+          for (int y = y0; y < std::min(y0 + B, view.height); y += kTile)
+            for (int x = x0; x < std::min(x0 + B, view.width); x += kTile) shade_tile(x, y, scratch);
+        }
+      }
+    });
+    return;
+  }
+  const int tiles_x = (view.width + kTile - 1) / kTile;
+  const int tiles_y = (view.height + kTile - 1) / kTile;
+  tbb::parallel_for(tbb::blocked_range<int>(0, tiles_y, 2), [&](const tbb::blocked_range<int>& tile_rows) {
+    Scratch scratch;
+    for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty)
+      for (int tx = 0; tx < tiles_x; ++tx) shade_tile(tx * kTile, ty * kTile, scratch);
   });
+}
+
+bool Renderer::ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode, const DomeTextureFrame& texture,
+                                       const PixelRays& rays, int x0, int y0, cv::Mat* rgb) const {
+#if defined(__SSSE3__) && defined(__SSE4_1__)
+  const DomeTextureLayout& layout = *texture_;
+  constexpr int B = kTextureBlock;
+  constexpr float e = static_cast<float>(B - 1), h = 0.5f * e;
+  const __m128 fx0 = _mm_set1_ps(static_cast<float>(x0) + 0.5f - rays.cx);
+  const __m128 fy0 = _mm_set1_ps(static_cast<float>(y0) + 0.5f - rays.cy);
+  // The corner pixels, then the centre and the midpoints of the top, left and right edges:
+  // where interpolating a smooth map from the corners errs most.
+  const DomeLanes c = EvalDome(rays, layout, _mm_add_ps(fx0, _mm_setr_ps(0, e, 0, e)), _mm_add_ps(fy0, _mm_setr_ps(0, 0, e, e)));
+  const DomeLanes m = EvalDome(rays, layout, _mm_add_ps(fx0, _mm_setr_ps(h, h, 0, e)), _mm_add_ps(fy0, _mm_setr_ps(h, 0, h, h)));
+  if (c.hit != 0xF || m.hit != 0xF) return false;
+  const int ground = c.ground | (m.ground << 4);
+  if (ground != 0 && ground != 0xFF) return false;
+  if (ground == 0) {
+    // On the wall, one octant of the octahedral map: its coordinates kink at octant borders.
+    for (int k = 0; k < 3; ++k) {
+      const int signs = c.octant[k] | (m.octant[k] << 4);
+      if (signs != 0 && signs != 0xFF) return false;
+    }
+  }
+  alignas(16) float cu[4], cv[4], mu[4], mv[4];
+  _mm_store_ps(cu, c.u);
+  _mm_store_ps(cv, c.v);
+  _mm_store_ps(mu, m.u);
+  _mm_store_ps(mv, m.v);
+  // Mip level from the steps between neighbouring pixels along the block's edges.
+  auto step2 = [&](int a, int b) {
+    const float du = (cu[b] - cu[a]) / e, dv = (cv[b] - cv[a]) / e;
+    return du * du + dv * dv;
+  };
+  const int level = MipLevel(std::max(std::max(step2(0, 1), step2(2, 3)), std::max(step2(0, 2), step2(1, 3))));
+  const float tolerance = 0.02f * static_cast<float>(1 << level);  // level-0 texels
+  static constexpr float kCheck[4][2] = {{0.5f, 0.5f}, {0.5f, 0.0f}, {0.0f, 0.5f}, {1.0f, 0.5f}};
+  for (int k = 0; k < 4; ++k) {
+    const float wx = kCheck[k][0], wy = kCheck[k][1];
+    auto lerp = [&](const float* q) { return (q[0] * (1 - wx) + q[1] * wx) * (1 - wy) + (q[2] * (1 - wx) + q[3] * wx) * wy; };
+    if (std::abs(lerp(cu) - mu[k]) > tolerance || std::abs(lerp(cv) - mv[k]) > tolerance) return false;
+  }
+
+  const DomePart part = ground ? DomePart::kGround : DomePart::kWall;
+  const DomeTextureLayout::Grid& g = layout.grid(part, level);
+  const unsigned last = static_cast<unsigned>(g.size - 1);
+  const __m128 scale = _mm_set1_ps(16.0f / static_cast<float>(1 << level));
+  const __m128 wx_lo = _mm_setr_ps(0.0f, 1.0f / e, 2.0f / e, 3.0f / e);
+  const __m128 wx_hi = _mm_setr_ps(4.0f / e, 5.0f / e, 6.0f / e, 1.0f);
+  const __m128 zero = _mm_setzero_ps(), half = _mm_set1_ps(0.5f);
+  int current = -1;
+  const std::uint32_t* texels = nullptr;
+  for (int row = 0; row < B; ++row) {
+    const float wy = static_cast<float>(row) / e;
+    // At `level`, 1/16 texel, texel centres at +8 (as TextureDomeTile).
+    auto place = [&](const float* q, __m128 wx) {
+      const float left = q[0] + (q[2] - q[0]) * wy, right = q[1] + (q[3] - q[1]) * wy;
+      const __m128 x = _mm_add_ps(_mm_set1_ps(left), _mm_mul_ps(_mm_set1_ps(right - left), wx));
+      return _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(_mm_max_ps(x, zero), scale), half));
+    };
+    alignas(16) int us[B], vs[B];
+    _mm_store_si128(reinterpret_cast<__m128i*>(us), place(cu, wx_lo));
+    _mm_store_si128(reinterpret_cast<__m128i*>(us + 4), place(cu, wx_hi));
+    _mm_store_si128(reinterpret_cast<__m128i*>(vs), place(cv, wx_lo));
+    _mm_store_si128(reinterpret_cast<__m128i*>(vs + 4), place(cv, wx_hi));
+    std::uint8_t* out = rgb->ptr<std::uint8_t>(y0 + row) + 3 * x0;
+    for (int j = 0; j < B; ++j, out += 3) {
+      const unsigned x = static_cast<unsigned>(std::max(us[j] - 8, 0)), y = static_cast<unsigned>(std::max(vs[j] - 8, 0));
+      unsigned tx0 = x >> 4, ty0 = y >> 4;
+      int fx = static_cast<int>(x & 15), fy = static_cast<int>(y & 15);
+      if (tx0 >= last) { tx0 = last; fx = 0; }
+      if (ty0 >= last) { ty0 = last; fy = 0; }
+      const int tile = static_cast<int>((ty0 >> 5) * static_cast<unsigned>(g.tiles) + (tx0 >> 5));
+      if (tile != current) {
+        current = tile;
+        texels = texture.Tile(part, level, tile, [&](std::uint32_t* t) { FillTextureTile(frame, mode, part, level, tile, t); });
+      }
+      BilinearRgba(texels + (ty0 & 31) * DomeTextureLayout::kTileStride + (tx0 & 31), DomeTextureLayout::kTileStride, fx,
+                   fy, out);
+    }
+  }
+  return true;
+#else
+  (void)frame; (void)mode; (void)texture; (void)rays; (void)x0; (void)y0; (void)rgb;
+  return false;  // tile by tile
+#endif
 }
 
 void Renderer::RenderCached(const FrameState& frame, const RenderOptions& options, const DepthLayerImage* depth,
@@ -1050,99 +1280,10 @@ void Renderer::FillTextureTile(const FrameState& frame, RenderMode mode, DomePar
 
 void Renderer::TextureDomeTile(const PixelRays& rays, int x0, int y0, bool exact_distance, TextureTile* out) const {
   const DomeTextureLayout& tex = *texture_;
-  const float rg2 = tex.ground_radius() * tex.ground_radius();
-  const float cz = tex.wall_centre_z(), R2 = tex.wall_radius() * tex.wall_radius();
-  const float inf = std::numeric_limits<float>::infinity();
   float u[16] = {}, v[16] = {};
 #if defined(__SSSE3__) && defined(__SSE4_1__)
-  // Four pixels per vector, without branches: both surfaces and both texture maps are
-  // evaluated for every pixel and the nearer hit selected. The directions stay unnormalised
-  // (hit points do not need it); the distance along the unit ray comes from their length.
-  const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.0f), vinf = _mm_set1_ps(inf);
-  const __m128 sign_bit = _mm_set1_ps(-0.0f);
-  auto abs_ps = [&](__m128 a) { return _mm_andnot_ps(sign_bit, a); };
-  auto copysign1 = [&](__m128 a) { return _mm_or_ps(one, _mm_and_ps(sign_bit, a)); };  // +-1 by a's sign
-  const Eigen::Matrix3f& R = rays.rot;
-  struct Lanes {
-    __m128 t, u, v;
-    int hit, ground, octant[3];  // movemasks: hit, on the ground, signs of the wall point
-  };
-  // (px, py): pixel positions relative to the view's centre.
-  auto eval = [&](__m128 px, __m128 py) {
-    __m128 ox, oy, oz, dx, dy, dz, len;
-    auto lin = [&](int r, __m128 a, __m128 b, __m128 c) {
-      return _mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_set1_ps(R(r, 0)), a), _mm_mul_ps(_mm_set1_ps(R(r, 1)), b)),
-                        _mm_mul_ps(_mm_set1_ps(R(r, 2)), c));
-    };
-    if (rays.pinhole) {
-      const __m128 f = _mm_set1_ps(rays.focal);
-      dx = lin(0, px, py, f); dy = lin(1, px, py, f); dz = lin(2, px, py, f);
-      len = _mm_sqrt_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz)));
-      ox = _mm_set1_ps(rays.trans.x()); oy = _mm_set1_ps(rays.trans.y()); oz = _mm_set1_ps(rays.trans.z());
-    } else {
-      const __m128 m = _mm_set1_ps(rays.mpp);
-      const __m128 a = _mm_mul_ps(px, m), b = _mm_mul_ps(py, m);
-      ox = _mm_add_ps(lin(0, a, b, zero), _mm_set1_ps(rays.trans.x()));
-      oy = _mm_add_ps(lin(1, a, b, zero), _mm_set1_ps(rays.trans.y()));
-      oz = _mm_add_ps(lin(2, a, b, zero), _mm_set1_ps(rays.trans.z()));
-      dx = _mm_set1_ps(R(0, 2)); dy = _mm_set1_ps(R(1, 2)); dz = _mm_set1_ps(R(2, 2));
-      len = one;
-    }
-    // Ground disk (a ray along the ground never meets it: t is then inf or NaN and fails).
-    const __m128 tg = _mm_div_ps(_mm_sub_ps(zero, oz), dz);
-    const __m128 gx = _mm_add_ps(ox, _mm_mul_ps(tg, dx)), gy = _mm_add_ps(oy, _mm_mul_ps(tg, dy));
-    const __m128 on_ground = _mm_and_ps(_mm_cmpgt_ps(tg, zero),
-                                        _mm_cmple_ps(_mm_add_ps(_mm_mul_ps(gx, gx), _mm_mul_ps(gy, gy)), _mm_set1_ps(rg2)));
-    const __m128 t_ground = _mm_blendv_ps(vinf, tg, on_ground);
-    // Wall sphere, |o + t D - c|^2 = R^2 with a = |D|^2: t = (-b -+ sqrt(b^2 - a q)) / a; the
-    // nearer root above the ground, else the farther.
-    const __m128 ocz = _mm_sub_ps(oz, _mm_set1_ps(cz));
-    const __m128 a2 = _mm_mul_ps(len, len), inv_a2 = _mm_div_ps(one, a2);
-    const __m128 b = _mm_add_ps(_mm_add_ps(_mm_mul_ps(ox, dx), _mm_mul_ps(oy, dy)), _mm_mul_ps(ocz, dz));
-    const __m128 q = _mm_sub_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(ox, ox), _mm_mul_ps(oy, oy)), _mm_mul_ps(ocz, ocz)), _mm_set1_ps(R2));
-    const __m128 disc = _mm_sub_ps(_mm_mul_ps(b, b), _mm_mul_ps(a2, q));
-    const __m128 sq = _mm_sqrt_ps(_mm_max_ps(disc, zero));
-    const __m128 t1 = _mm_mul_ps(_mm_sub_ps(_mm_sub_ps(zero, b), sq), inv_a2);
-    const __m128 t2 = _mm_mul_ps(_mm_sub_ps(sq, b), inv_a2);
-    const __m128 real = _mm_cmpge_ps(disc, zero);
-    auto wall_ok = [&](__m128 t) {
-      return _mm_and_ps(_mm_and_ps(real, _mm_cmpgt_ps(t, zero)), _mm_cmpge_ps(_mm_add_ps(oz, _mm_mul_ps(t, dz)), zero));
-    };
-    const __m128 t_wall = _mm_blendv_ps(_mm_blendv_ps(vinf, t2, wall_ok(t2)), t1, wall_ok(t1));
-    const __m128 ground = _mm_cmple_ps(t_ground, t_wall);
-    const __m128 t = _mm_min_ps(t_ground, t_wall);
-    const __m128 hx = _mm_add_ps(ox, _mm_mul_ps(t, dx)), hy = _mm_add_ps(oy, _mm_mul_ps(t, dy));
-    const __m128 hz = _mm_sub_ps(_mm_add_ps(oz, _mm_mul_ps(t, dz)), _mm_set1_ps(cz));
-    // Ground map: rho(r) / r = (2 rho0 - rho0 r0 / r) / r, 1 / r from rsqrt and one Newton step.
-    const __m128 r2 = _mm_max_ps(_mm_add_ps(_mm_mul_ps(hx, hx), _mm_mul_ps(hy, hy)), _mm_set1_ps(1e-12f));
-    __m128 inv_r = _mm_rsqrt_ps(r2);
-    inv_r = _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(0.5f), inv_r),
-                       _mm_sub_ps(_mm_set1_ps(3.0f), _mm_mul_ps(_mm_mul_ps(r2, inv_r), inv_r)));
-    const __m128 k_outer = _mm_mul_ps(_mm_sub_ps(_mm_set1_ps(2.0f * tex.rho_fine()),
-                                                 _mm_mul_ps(_mm_set1_ps(tex.rho_fine() * tex.fine_radius()), inv_r)),
-                                      inv_r);
-    const __m128 k = _mm_blendv_ps(_mm_set1_ps(tex.inv_texel()), k_outer, _mm_cmpgt_ps(r2, _mm_set1_ps(tex.fine_radius() * tex.fine_radius())));
-    const __m128 gc = _mm_set1_ps(tex.ground_centre());
-    const __m128 ug = _mm_add_ps(gc, _mm_mul_ps(hx, k)), vg = _mm_add_ps(gc, _mm_mul_ps(hy, k));
-    // Wall map: octahedral, the lower half folded outwards.
-    const __m128 l1 = _mm_div_ps(one, _mm_max_ps(_mm_add_ps(_mm_add_ps(abs_ps(hx), abs_ps(hy)), abs_ps(hz)), _mm_set1_ps(1e-12f)));
-    const __m128 nx = _mm_mul_ps(hx, l1), ny = _mm_mul_ps(hy, l1);
-    const __m128 below = _mm_cmplt_ps(hz, zero);
-    const __m128 fx = _mm_blendv_ps(nx, _mm_mul_ps(_mm_sub_ps(one, abs_ps(ny)), copysign1(nx)), below);
-    const __m128 fy = _mm_blendv_ps(ny, _mm_mul_ps(_mm_sub_ps(one, abs_ps(nx)), copysign1(ny)), below);
-    const __m128 wh = _mm_set1_ps(tex.wall_half_size());
-    const __m128 uw = _mm_mul_ps(_mm_add_ps(fx, one), wh), vw = _mm_mul_ps(_mm_add_ps(fy, one), wh);
-    Lanes l;
-    l.t = _mm_mul_ps(t, len);
-    l.u = _mm_blendv_ps(uw, ug, ground);
-    l.v = _mm_blendv_ps(vw, vg, ground);
-    l.hit = _mm_movemask_ps(_mm_cmplt_ps(t, vinf));
-    l.ground = _mm_movemask_ps(ground);
-    l.octant[0] = _mm_movemask_ps(hx);
-    l.octant[1] = _mm_movemask_ps(hy);
-    l.octant[2] = _mm_movemask_ps(hz);
-    return l;
-  };
+  // Four pixels per vector (EvalDome).
+  auto eval = [&](__m128 px, __m128 py) { return EvalDome(rays, tex, px, py); };
   const float fx0 = static_cast<float>(x0) + 0.5f - rays.cx, fy0 = static_cast<float>(y0) + 0.5f - rays.cy;
   bool done = false;
   if (!exact_distance) {
@@ -1152,7 +1293,7 @@ void Renderer::TextureDomeTile(const PixelRays& rays, int x0, int y0, bool exact
     // octahedral map, whose coordinates kink at octant borders) and their distances differ by
     // less than 30 %: the view-to-dome map is then close to affine across it (the error of
     // interpolating a projective map grows with the square of the relative depth change).
-    const Lanes c = eval(_mm_add_ps(_mm_set1_ps(fx0), _mm_setr_ps(0, 3, 0, 3)),
+    const DomeLanes c = eval(_mm_add_ps(_mm_set1_ps(fx0), _mm_setr_ps(0, 3, 0, 3)),
                          _mm_add_ps(_mm_set1_ps(fy0), _mm_setr_ps(0, 0, 3, 3)));
     const bool same_part = c.ground == 0 || c.ground == 0xF;
     const bool same_octant = c.ground == 0xF || ((c.octant[0] == 0 || c.octant[0] == 0xF) &&
@@ -1188,7 +1329,7 @@ void Renderer::TextureDomeTile(const PixelRays& rays, int x0, int y0, bool exact
     const __m128 px = _mm_add_ps(_mm_set1_ps(fx0), _mm_setr_ps(0, 1, 2, 3));
 #pragma GCC unroll 4
     for (int row = 0; row < kTile; ++row) {
-      const Lanes l = eval(px, _mm_set1_ps(fy0 + static_cast<float>(row)));
+      const DomeLanes l = eval(px, _mm_set1_ps(fy0 + static_cast<float>(row)));
       _mm_storeu_ps(out->t + 4 * row, l.t);
       _mm_storeu_ps(u + 4 * row, l.u);
       _mm_storeu_ps(v + 4 * row, l.v);
@@ -1200,6 +1341,9 @@ void Renderer::TextureDomeTile(const PixelRays& rays, int x0, int y0, bool exact
   }
 #else
   (void)exact_distance;  // every pixel is exact here
+  const float rg2 = tex.ground_radius() * tex.ground_radius();
+  const float cz = tex.wall_centre_z(), R2 = tex.wall_radius() * tex.wall_radius();
+  const float inf = std::numeric_limits<float>::infinity();
   for (int i = 0; i < 16; ++i) {
     out->has_point[i] = 0;
     out->t[i] = inf;

@@ -197,6 +197,13 @@ class Renderer {
   // `exact_distance` (no machine ray needs the dome's distance as its limit) smooth tiles are
   // interpolated from their corners.
   void TextureDomeTile(const PixelRays& rays, int x0, int y0, bool exact_distance, TextureTile* out) const;
+  // Shades the kTextureBlock x kTextureBlock pixels at (x0, y0), which nothing but the dome
+  // covers, from the frame's texture, if they see one smooth piece of the dome: the texture
+  // coordinates interpolated from the block's corners are then within 0.02 texels of
+  // the exact ones. False, with nothing written, otherwise.
+  bool ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode, const DomeTextureFrame& texture,
+                               const PixelRays& rays, int x0, int y0, cv::Mat* rgb) const;
+  static constexpr int kTextureBlock = 8;
   void RenderCached(const FrameState& frame, const RenderOptions& options, const DepthLayerImage* depth,
                     ViewCache* cache, cv::Mat* rgb) const;
   // Reads cache->raster, which must hold this view's dome: a view gets its cache on its second
