@@ -507,21 +507,27 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
       DrawHeightLegend(options.depth.height_range_m, rgb);
     }
   };
-  // A view held for a second frame gets a cache of its own (dome hits, camera projections,
-  // the fixed body) and costs least from it, whatever the sampling; a moving one is drawn
-  // without: building the cache costs more than the frame it would serve.
+  // A view held still gets a cache of its own (dome hits, camera projections, the fixed body)
+  // and costs least from it, whatever the sampling; a moving one is drawn without: building
+  // the cache costs more than the frame it would serve. Through the cameras a view is held
+  // from its second frame on; through the texture, whose moving frames cost less, from its
+  // third (a moving viewer whose next pose comes late renders one pose twice now and then).
   const bool cached = cache != nullptr && cache->Matches(view, upper_from_view);
-  const bool held = cache != nullptr && !cached && cache->last_view_size == Eigen::Vector2i(view.width, view.height) &&
-                    cache->last_view.projection == view.projection &&
-                    cache->last_view.horizontal_fov_deg == view.horizontal_fov_deg &&
-                    cache->last_view.metres_per_pixel == view.metres_per_pixel &&
-                    cache->last_upper_from_view == upper_from_view.matrix();
+  const bool texture = options.dome == DomeSampling::kTexture && frame.texture[static_cast<int>(options.mode)];
+  bool held = false;
   if (cache != nullptr && !cached) {
+    const bool same = cache->last_view_size == Eigen::Vector2i(view.width, view.height) &&
+                      cache->last_view.projection == view.projection &&
+                      cache->last_view.horizontal_fov_deg == view.horizontal_fov_deg &&
+                      cache->last_view.metres_per_pixel == view.metres_per_pixel &&
+                      cache->last_upper_from_view == upper_from_view.matrix();
+    cache->renders_of_last_view = same ? cache->renders_of_last_view + 1 : 1;
+    held = cache->renders_of_last_view >= (texture ? 3 : 2);
     cache->last_view = view;
     cache->last_view_size = Eigen::Vector2i(view.width, view.height);
     cache->last_upper_from_view = upper_from_view.matrix();
   }
-  if (options.dome == DomeSampling::kTexture && frame.texture[static_cast<int>(options.mode)] && !cached && !held) {
+  if (texture && !cached && !held) {
     // Moving: the frame's texture, shared by every view of the frame. The machine (tens of
     // thousands of triangles, most of them large in a view) is rasterised: cheaper than
     // tracing its pixels, whose rays mostly miss it inside its bounding boxes.
@@ -549,8 +555,8 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
       finish();
       return;
     }
-    // Held: the previous frame was this view. The cache takes its dome triangles from the
-    // raster, which holds them unless that frame drew the machine into it instead.
+    // Held: the previous frames were this view. The cache takes its dome triangles from the
+    // raster, which holds them unless the last frame drew the machine into it instead.
     if (!cache->raster_holds_dome) {
       cache->raster.Draw(dome_, view, upper_from_view.inverse().cast<float>());
       cache->raster_holds_dome = true;

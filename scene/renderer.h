@@ -87,6 +87,7 @@ struct ViewCache {
   VirtualCamera last_view;
   Eigen::Vector2i last_view_size = Eigen::Vector2i::Zero();
   Eigen::Matrix4d last_upper_from_view = Eigen::Matrix4d::Zero();
+  int renders_of_last_view = 0;  // consecutive renders of it, the newest included
 
   bool Matches(const VirtualCamera& v, const Eigen::Isometry3d& upper_from_v) const;
   // Everything it holds, scratch buffers included, bytes.
@@ -160,7 +161,8 @@ class Renderer {
   // With `cache` (one per viewer), dome hits and camera projections are reused across frames
   // while the view stays where it was in the upper frame. A view that changes every frame is
   // drawn without it (the dome rasterised, not traced, or with DomeSampling::kTexture from the
-  // frame's dome texture); one held for a second frame gets it, in either sampling.
+  // frame's dome texture); one held still gets it, in either sampling: from its second frame
+  // through the cameras, from its third through the texture.
   // The depth mesh is rasterised with a cache and traced (its Embree scene) without one.
   void Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
               cv::Mat* rgb, ViewCache* cache = nullptr) const;

@@ -780,7 +780,7 @@ TEST_F(DaemonTest, AViewerThatStopsReadingCostsNoMemory) {
     return resident * 4096.0 / 1e6;
   };
   // Settle first: the stuck viewer renders until gRPC's flow-control window is full, and its
-  // second frame builds its view cache (about 60 MB at 1280 x 720); the shared depth-mesh
+  // third frame builds its view cache (about 60 MB at 1280 x 720); the shared depth-mesh
   // rasters are made on first use. Memory after that must stay flat.
   std::this_thread::sleep_for(3s);
   const double rss0 = rss_mb();

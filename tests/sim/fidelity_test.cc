@@ -216,22 +216,24 @@ TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
   EXPECT_GT((*frame)->texture[0]->tiles_filled(), 0);
   EXPECT_GT((*frame)->texture[1]->tiles_filled(), 0);  // each mode blends its own texture
 
-  // A view held still gets its view cache in either sampling: from the second frame on the
-  // texture path renders what the camera path renders, pixel for pixel, even though its first
-  // frame left the machine, not the dome, in the cache's raster.
+  // A view held still gets its view cache in either sampling: through the cameras from its
+  // second frame, through the texture from its third (a moving viewer may render one pose
+  // twice). From then on the texture path renders what the camera path renders, pixel for
+  // pixel, even though its earlier frames left the machine, not the dome, in the cache's raster.
   {
     auto view = scene::ViewPreset("rear", 400, 240);
     scene::ViewCache through_texture, through_cameras;
     scene::RenderOptions tex_options, cam_options;
     tex_options.dome = scene::DomeSampling::kTexture;
-    for (int k = 0; k < 3; ++k) {
+    for (int k = 0; k < 4; ++k) {
       cv::Mat a, b, diff;
       textured->Render(**frame, *view, tex_options, &a, &through_texture);
+      EXPECT_EQ(through_texture.Matches(*view, view->parent_from_view), k >= 2) << "frame " << k;
       textured->Render(**frame, *view, cam_options, &b, &through_cameras);
       cv::absdiff(a, b, diff);
       const int differing = cv::countNonZero(diff.reshape(1));
-      if (k == 0) {
-        EXPECT_GT(differing, 0);  // moving: texture against cameras
+      if (k < 2) {
+        EXPECT_GT(differing, 0);  // not yet held: texture against cameras
       } else {
         EXPECT_EQ(differing, 0) << "frame " << k;
       }
