@@ -95,8 +95,30 @@ inline void BilinearRgba(const std::uint32_t* p, int stride, int fx, int fy, std
 // length.
 struct DomeLanes {
   __m128 t, u, v;  // distance along the unit ray, level-0 texture coordinates
+  // Along an orthographic view's rays 1; along a pinhole's, 1 / (distance along the
+  // unnormalised direction R (px, py, f)), which is affine in the pixel position over any
+  // plane: u q, v q and q interpolate exactly there (perspective-correct interpolation).
+  __m128 q;
+  __m128 x, y;  // the hit point in the upper frame (x, y)
   int hit, ground, octant[3];  // movemasks: hit, on the ground, signs of the wall point
 };
+// Level-0 ground texture coordinates of ground points (x, y, 0) (DomeTextureLayout::GroundCoord):
+// rho(r) / r = (2 rho0 - rho0 r0 / r) / r beyond the fine radius, 1 / r from rsqrt and one
+// Newton step.
+inline void GroundMap(const DomeTextureLayout& tex, __m128 x, __m128 y, __m128* u, __m128* v) {
+  const __m128 r2 = _mm_max_ps(_mm_add_ps(_mm_mul_ps(x, x), _mm_mul_ps(y, y)), _mm_set1_ps(1e-12f));
+  __m128 inv_r = _mm_rsqrt_ps(r2);
+  inv_r = _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(0.5f), inv_r),
+                     _mm_sub_ps(_mm_set1_ps(3.0f), _mm_mul_ps(_mm_mul_ps(r2, inv_r), inv_r)));
+  const __m128 k_outer = _mm_mul_ps(_mm_sub_ps(_mm_set1_ps(2.0f * tex.rho_fine()),
+                                               _mm_mul_ps(_mm_set1_ps(tex.rho_fine() * tex.fine_radius()), inv_r)),
+                                    inv_r);
+  const __m128 k = _mm_blendv_ps(_mm_set1_ps(tex.inv_texel()), k_outer, _mm_cmpgt_ps(r2, _mm_set1_ps(tex.fine_radius() * tex.fine_radius())));
+  const __m128 gc = _mm_set1_ps(tex.ground_centre());
+  *u = _mm_add_ps(gc, _mm_mul_ps(x, k));
+  *v = _mm_add_ps(gc, _mm_mul_ps(y, k));
+}
+
 inline DomeLanes EvalDome(const PixelRays& rays, const DomeTextureLayout& tex, __m128 px, __m128 py) {
   const float rg2 = tex.ground_radius() * tex.ground_radius();
   const float cz = tex.wall_centre_z(), R2 = tex.wall_radius() * tex.wall_radius();
@@ -149,17 +171,8 @@ inline DomeLanes EvalDome(const PixelRays& rays, const DomeTextureLayout& tex, _
   const __m128 t = _mm_min_ps(t_ground, t_wall);
   const __m128 hx = _mm_add_ps(ox, _mm_mul_ps(t, dx)), hy = _mm_add_ps(oy, _mm_mul_ps(t, dy));
   const __m128 hz = _mm_sub_ps(_mm_add_ps(oz, _mm_mul_ps(t, dz)), _mm_set1_ps(cz));
-  // Ground map: rho(r) / r = (2 rho0 - rho0 r0 / r) / r, 1 / r from rsqrt and one Newton step.
-  const __m128 r2 = _mm_max_ps(_mm_add_ps(_mm_mul_ps(hx, hx), _mm_mul_ps(hy, hy)), _mm_set1_ps(1e-12f));
-  __m128 inv_r = _mm_rsqrt_ps(r2);
-  inv_r = _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(0.5f), inv_r),
-                     _mm_sub_ps(_mm_set1_ps(3.0f), _mm_mul_ps(_mm_mul_ps(r2, inv_r), inv_r)));
-  const __m128 k_outer = _mm_mul_ps(_mm_sub_ps(_mm_set1_ps(2.0f * tex.rho_fine()),
-                                               _mm_mul_ps(_mm_set1_ps(tex.rho_fine() * tex.fine_radius()), inv_r)),
-                                    inv_r);
-  const __m128 k = _mm_blendv_ps(_mm_set1_ps(tex.inv_texel()), k_outer, _mm_cmpgt_ps(r2, _mm_set1_ps(tex.fine_radius() * tex.fine_radius())));
-  const __m128 gc = _mm_set1_ps(tex.ground_centre());
-  const __m128 ug = _mm_add_ps(gc, _mm_mul_ps(hx, k)), vg = _mm_add_ps(gc, _mm_mul_ps(hy, k));
+  __m128 ug, vg;
+  GroundMap(tex, hx, hy, &ug, &vg);
   // Wall map: octahedral, the lower half folded outwards.
   const __m128 l1 = _mm_div_ps(one, _mm_max_ps(_mm_add_ps(_mm_add_ps(abs_ps(hx), abs_ps(hy)), abs_ps(hz)), _mm_set1_ps(1e-12f)));
   const __m128 nx = _mm_mul_ps(hx, l1), ny = _mm_mul_ps(hy, l1);
@@ -170,6 +183,9 @@ inline DomeLanes EvalDome(const PixelRays& rays, const DomeTextureLayout& tex, _
   const __m128 uw = _mm_mul_ps(_mm_add_ps(fx, one), wh), vw = _mm_mul_ps(_mm_add_ps(fy, one), wh);
   DomeLanes l;
   l.t = _mm_mul_ps(t, len);
+  l.q = rays.pinhole ? _mm_div_ps(one, t) : one;
+  l.x = hx;
+  l.y = hy;
   l.u = _mm_blendv_ps(uw, ug, ground);
   l.v = _mm_blendv_ps(vw, vg, ground);
   l.hit = _mm_movemask_ps(_mm_cmplt_ps(t, vinf));
@@ -971,23 +987,50 @@ bool Renderer::ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode,
       if (signs != 0 && signs != 0xFF) return false;
     }
   }
-  alignas(16) float cu[4], cv[4], mu[4], mv[4];
-  _mm_store_ps(cu, c.u);
-  _mm_store_ps(cv, c.v);
+  // Interpolated from the corners, bilinearly in u q, v q and q and divided back: on the
+  // ground (u, v) are the ground point's x and y, exact in a plane, and go through the ground
+  // map per pixel; on the wall they are the texture coordinates.
+  const bool on_ground = ground != 0;
+  alignas(16) float cu[4], cv[4], cq[4], mu[4], mv[4];
+  _mm_store_ps(cu, _mm_mul_ps(on_ground ? c.x : c.u, c.q));
+  _mm_store_ps(cv, _mm_mul_ps(on_ground ? c.y : c.v, c.q));
+  _mm_store_ps(cq, c.q);
   _mm_store_ps(mu, m.u);
   _mm_store_ps(mv, m.v);
+  // Texture coordinates from what is interpolated.
+  auto coords = [&](__m128 a, __m128 b, __m128* u, __m128* v) {
+    if (on_ground) {
+      GroundMap(layout, a, b, u, v);
+    } else {
+      *u = a;
+      *v = b;
+    }
+  };
   // Mip level from the steps between neighbouring pixels along the block's edges.
+  alignas(16) float pu[4], pv[4];
+  _mm_store_ps(pu, c.u);
+  _mm_store_ps(pv, c.v);
   auto step2 = [&](int a, int b) {
-    const float du = (cu[b] - cu[a]) / e, dv = (cv[b] - cv[a]) / e;
+    const float du = (pu[b] - pu[a]) / e, dv = (pv[b] - pv[a]) / e;
     return du * du + dv * dv;
   };
   const int level = MipLevel(std::max(std::max(step2(0, 1), step2(2, 3)), std::max(step2(0, 2), step2(1, 3))));
   const float tolerance = 0.02f * static_cast<float>(1 << level);  // level-0 texels
-  static constexpr float kCheck[4][2] = {{0.5f, 0.5f}, {0.5f, 0.0f}, {0.0f, 0.5f}, {1.0f, 0.5f}};
-  for (int k = 0; k < 4; ++k) {
-    const float wx = kCheck[k][0], wy = kCheck[k][1];
-    auto lerp = [&](const float* q) { return (q[0] * (1 - wx) + q[1] * wx) * (1 - wy) + (q[2] * (1 - wx) + q[3] * wx) * wy; };
-    if (std::abs(lerp(cu) - mu[k]) > tolerance || std::abs(lerp(cv) - mv[k]) > tolerance) return false;
+  {
+    // The check points' weights: centre, top, left and right midpoints.
+    const __m128 wx = _mm_setr_ps(0.5f, 0.5f, 0.0f, 1.0f), wy = _mm_setr_ps(0.5f, 0.0f, 0.5f, 0.5f);
+    auto lerp = [&](const float* q) {
+      const __m128 top = _mm_add_ps(_mm_set1_ps(q[0]), _mm_mul_ps(_mm_set1_ps(q[1] - q[0]), wx));
+      const __m128 bottom = _mm_add_ps(_mm_set1_ps(q[2]), _mm_mul_ps(_mm_set1_ps(q[3] - q[2]), wx));
+      return _mm_add_ps(top, _mm_mul_ps(_mm_sub_ps(bottom, top), wy));
+    };
+    const __m128 k = _mm_div_ps(_mm_set1_ps(1.0f), lerp(cq));
+    __m128 u, v;
+    coords(_mm_mul_ps(lerp(cu), k), _mm_mul_ps(lerp(cv), k), &u, &v);
+    const __m128 sign_bit = _mm_set1_ps(-0.0f), tol = _mm_set1_ps(tolerance);
+    const __m128 off = _mm_or_ps(_mm_cmpgt_ps(_mm_andnot_ps(sign_bit, _mm_sub_ps(u, m.u)), tol),
+                                 _mm_cmpgt_ps(_mm_andnot_ps(sign_bit, _mm_sub_ps(v, m.v)), tol));
+    if (_mm_movemask_ps(off) != 0) return false;
   }
 
   const DomePart part = ground ? DomePart::kGround : DomePart::kWall;
@@ -1001,17 +1044,21 @@ bool Renderer::ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode,
   const std::uint32_t* texels = nullptr;
   for (int row = 0; row < B; ++row) {
     const float wy = static_cast<float>(row) / e;
-    // At `level`, 1/16 texel, texel centres at +8 (as TextureDomeTile).
-    auto place = [&](const float* q, __m128 wx) {
+    auto lerp = [&](const float* q, __m128 wx) {
       const float left = q[0] + (q[2] - q[0]) * wy, right = q[1] + (q[3] - q[1]) * wy;
-      const __m128 x = _mm_add_ps(_mm_set1_ps(left), _mm_mul_ps(_mm_set1_ps(right - left), wx));
-      return _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(_mm_max_ps(x, zero), scale), half));
+      return _mm_add_ps(_mm_set1_ps(left), _mm_mul_ps(_mm_set1_ps(right - left), wx));
     };
+    // At `level`, 1/16 texel, texel centres at +8 (as TextureDomeTile).
+    auto fixed = [&](__m128 x) { return _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(_mm_max_ps(x, zero), scale), half)); };
     alignas(16) int us[B], vs[B];
-    _mm_store_si128(reinterpret_cast<__m128i*>(us), place(cu, wx_lo));
-    _mm_store_si128(reinterpret_cast<__m128i*>(us + 4), place(cu, wx_hi));
-    _mm_store_si128(reinterpret_cast<__m128i*>(vs), place(cv, wx_lo));
-    _mm_store_si128(reinterpret_cast<__m128i*>(vs + 4), place(cv, wx_hi));
+    for (int half_row = 0; half_row < 2; ++half_row) {
+      const __m128 wx = half_row ? wx_hi : wx_lo;
+      const __m128 k = _mm_div_ps(_mm_set1_ps(1.0f), lerp(cq, wx));
+      __m128 u, v;
+      coords(_mm_mul_ps(lerp(cu, wx), k), _mm_mul_ps(lerp(cv, wx), k), &u, &v);
+      _mm_store_si128(reinterpret_cast<__m128i*>(us + 4 * half_row), fixed(u));
+      _mm_store_si128(reinterpret_cast<__m128i*>(vs + 4 * half_row), fixed(v));
+    }
     std::uint8_t* out = rgb->ptr<std::uint8_t>(y0 + row) + 3 * x0;
     for (int j = 0; j < B; ++j, out += 3) {
       const unsigned x = static_cast<unsigned>(std::max(us[j] - 8, 0)), y = static_cast<unsigned>(std::max(vs[j] - 8, 0));
