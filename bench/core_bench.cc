@@ -15,6 +15,7 @@
 #include <string>
 
 #include <benchmark/benchmark.h>
+#include <opencv2/imgproc.hpp>
 #include <tbb/global_control.h>
 
 #include "scene/image_io.h"
@@ -178,8 +179,14 @@ void BM_RenderMovingTexture1280x720(benchmark::State& state) {
   World& w = GetWorld();
   const bool cold = state.range(0) != 0;
   const bool birdseye = state.range(1) != 0;
+  // half_images:1 gives the cameras at half size, as the daemon decodes them with
+  // decode_scale 2: the blending then reads a quarter of the image memory.
+  std::vector<cv::Mat> images = w.images;
+  if (state.range(2) != 0) {
+    for (cv::Mat& img : images) cv::resize(img, img, cv::Size((img.cols + 1) / 2, (img.rows + 1) / 2), 0, 0, cv::INTER_AREA);
+  }
   const auto start = *scene::ViewPreset(birdseye ? "birdseye" : "rear", 1280, 720);
-  std::shared_ptr<const scene::FrameState> frame = *w.textured->PrepareFrame(w.angles, w.images);
+  std::shared_ptr<const scene::FrameState> frame = *w.textured->PrepareFrame(w.angles, images);
   scene::RenderOptions options;
   options.dome = scene::DomeSampling::kTexture;
   cv::Mat rgb;
@@ -189,7 +196,7 @@ void BM_RenderMovingTexture1280x720(benchmark::State& state) {
   for (auto _ : state) {
     if (cold) {
       state.PauseTiming();
-      frame = *w.textured->PrepareFrame(w.angles, w.images);
+      frame = *w.textured->PrepareFrame(w.angles, images);
       state.ResumeTiming();
     }
     w.textured->Render(*frame, OrbitView(start, ++step), options, &rgb, &cache);
@@ -199,8 +206,8 @@ void BM_RenderMovingTexture1280x720(benchmark::State& state) {
   state.counters["tiles_blended"] = tiles;
   state.counters["texture_MB"] = tiles * scene::DomeTextureLayout::kTileSize * 4 / 1e6;
 }
-BENCHMARK(BM_RenderMovingTexture1280x720)->Args({0, 0})->Args({1, 0})->Args({0, 1})->Args({1, 1})
-    ->ArgNames({"cold", "birdseye"})->Unit(benchmark::kMillisecond)->MinTime(2.0);
+BENCHMARK(BM_RenderMovingTexture1280x720)->Args({0, 0, 0})->Args({1, 0, 0})->Args({0, 1, 0})->Args({1, 1, 0})
+    ->Args({1, 0, 1})->ArgNames({"cold", "birdseye", "half_images"})->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
 void BM_RenderMovingView1280x720(benchmark::State& state) {
   World& w = GetWorld();

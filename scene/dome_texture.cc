@@ -121,19 +121,69 @@ size_t DomeTextureLayout::Bytes() const {
   return n;
 }
 
-DomeTextureFrame::DomeTextureFrame(const DomeTextureLayout& layout) {
+namespace {
+
+DomeTexelPool::Region MapRegion(size_t bytes) {
+  void* p = mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
+  if (p == MAP_FAILED) throw std::bad_alloc();
+  return DomeTexelPool::Region(static_cast<std::uint32_t*>(p), TexelUnmap{bytes});
+}
+
+}  // namespace
+
+DomeTexelPool::Region DomeTexelPool::Take() {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!spare_.empty()) {
+      Region r = std::move(spare_.back());
+      spare_.pop_back();
+      return r;
+    }
+  }
+  return MapRegion(bytes_);
+}
+
+void DomeTexelPool::Give(Region region) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (static_cast<int>(spare_.size()) < max_spare_ && region.get_deleter().bytes == bytes_) spare_.push_back(std::move(region));
+  // else: unmapped as `region` goes
+}
+
+int DomeTexelPool::spare() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return static_cast<int>(spare_.size());
+}
+
+size_t DomeTextureFrame::StorageBytes(const DomeTextureLayout& layout) {
+  size_t bytes = 0;
+  for (int part = 0; part < 2; ++part) {
+    for (int level = 0; level < DomeTextureLayout::kLevels; ++level) {
+      const DomeTextureLayout::Grid& g = layout.grid(static_cast<DomePart>(part), level);
+      bytes += static_cast<size_t>(g.tiles) * g.tiles * DomeTextureLayout::kTileSize * sizeof(std::uint32_t);
+    }
+  }
+  return bytes;
+}
+
+DomeTextureFrame::DomeTextureFrame(const DomeTextureLayout& layout, std::shared_ptr<DomeTexelPool> pool)
+    : pool_(std::move(pool)) {
+  const size_t bytes = StorageBytes(layout);
+  region_ = pool_ && pool_->region_bytes() == bytes ? pool_->Take() : MapRegion(bytes);
+  std::uint32_t* next = region_.get();
   for (int part = 0; part < 2; ++part) {
     for (int level = 0; level < DomeTextureLayout::kLevels; ++level) {
       const DomeTextureLayout::Grid& g = layout.grid(static_cast<DomePart>(part), level);
       const size_t tiles = static_cast<size_t>(g.tiles) * g.tiles;
       Store& s = store_[part][level];
-      const size_t bytes = tiles * DomeTextureLayout::kTileSize * sizeof(std::uint32_t);
-      void* p = mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
-      if (p == MAP_FAILED) throw std::bad_alloc();
-      s.texels = std::unique_ptr<std::uint32_t[], TexelUnmap>(static_cast<std::uint32_t*>(p), TexelUnmap{bytes});
+      s.texels = next;
+      next += tiles * DomeTextureLayout::kTileSize;
       s.state.reset(new std::atomic<std::uint8_t>[tiles]());
     }
   }
+}
+
+DomeTextureFrame::~DomeTextureFrame() {
+  if (pool_) pool_->Give(std::move(region_));
 }
 
 void TexelUnmap::operator()(std::uint32_t* p) const {

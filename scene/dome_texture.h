@@ -34,6 +34,7 @@
 #include <cmath>
 #include <cstdint>
 #include <memory>
+#include <mutex>
 #include <vector>
 
 #include <Eigen/Core>
@@ -153,17 +154,48 @@ struct TexelUnmap {
   void operator()(std::uint32_t* p) const;
 };
 
+// Texel storage of finished frames, kept for the next ones. A frame's storage is mapped
+// straight from the kernel, and the first write to each page of it faults: for a view that
+// blends a few hundred tiles that was about a seventh of its frame. Storage handed back here
+// keeps its pages, so a later frame writes into pages already there. Resident memory then
+// grows, per spare region, to the tiles that any frame blended in it, at most one whole
+// texture (about 19 MB with the default dome and texels). Thread-safe.
+class DomeTexelPool {
+ public:
+  using Region = std::unique_ptr<std::uint32_t[], TexelUnmap>;
+  // Regions of `bytes`; at most `max_spare` are kept, the rest unmapped when given back.
+  DomeTexelPool(size_t bytes, int max_spare) : bytes_(bytes), max_spare_(max_spare) {}
+  size_t region_bytes() const { return bytes_; }
+  // A spare region if there is one, else a newly mapped one.
+  Region Take();
+  void Give(Region region);
+  int spare() const;
+
+ private:
+  const size_t bytes_;
+  const int max_spare_;
+  mutable std::mutex mu_;
+  std::vector<Region> spare_;
+};
+
 // One frame's texture, per render mode: tiles blended on demand. Thread-safe: any number of
 // renders may sample it at once; the first to need a tile blends it, the others wait for it.
 class DomeTextureFrame {
  public:
-  explicit DomeTextureFrame(const DomeTextureLayout& layout);
+  // Storage from `pool` (which must have been made for `layout`: DomeTextureFrame::Bytes) and
+  // back to it at the end, or mapped and unmapped for this frame alone without one.
+  explicit DomeTextureFrame(const DomeTextureLayout& layout, std::shared_ptr<DomeTexelPool> pool = nullptr);
+  ~DomeTextureFrame();
+  DomeTextureFrame(const DomeTextureFrame&) = delete;
+  DomeTextureFrame& operator=(const DomeTextureFrame&) = delete;
+  // Texel storage one frame of `layout` needs (all parts and levels), bytes.
+  static size_t StorageBytes(const DomeTextureLayout& layout);
 
   // 0xAABBGGRR texels of one tile (kTileSize, row stride kTileStride), or null if it is not
   // blended yet.
   const std::uint32_t* ReadyTile(DomePart part, int level, int tile) const {
     const Store& s = store_[static_cast<int>(part)][level];
-    return s.state[tile].load(std::memory_order_acquire) == kReady ? s.texels.get() + static_cast<size_t>(tile) * DomeTextureLayout::kTileSize
+    return s.state[tile].load(std::memory_order_acquire) == kReady ? s.texels + static_cast<size_t>(tile) * DomeTextureLayout::kTileSize
                                                                    : nullptr;
   }
   // Blends the tile with `fill(texels)` unless another thread does or did; returns its texels.
@@ -171,7 +203,7 @@ class DomeTextureFrame {
   const std::uint32_t* Tile(DomePart part, int level, int tile, Fill&& fill) const {
     if (const std::uint32_t* t = ReadyTile(part, level, tile)) return t;
     Store& s = store_[static_cast<int>(part)][level];
-    std::uint32_t* texels = s.texels.get() + static_cast<size_t>(tile) * DomeTextureLayout::kTileSize;
+    std::uint32_t* texels = s.texels + static_cast<size_t>(tile) * DomeTextureLayout::kTileSize;
     std::uint8_t expected = kEmpty;
     if (s.state[tile].compare_exchange_strong(expected, kFilling, std::memory_order_acq_rel)) {
       fill(texels);
@@ -190,14 +222,17 @@ class DomeTextureFrame {
  private:
   static constexpr std::uint8_t kEmpty = 0, kFilling = 1, kReady = 2;
   static void Pause();
-  // Texel storage straight from the kernel (mmap), returned on destruction: only the pages of
-  // tiles that views blend ever become resident, and they leave with the frame. From the
-  // heap, the freed blocks of earlier frames would be handed out at shifting addresses, and
-  // resident memory would creep up with every frame until the heap had touched them all.
+  // Texel storage straight from the kernel (mmap), one region for all parts and levels: only
+  // the pages of tiles that views blend ever become resident. Without a pool they leave with
+  // the frame; with one they serve the next frames (DomeTexelPool). From the heap, the freed
+  // blocks of earlier frames would be handed out at shifting addresses, and resident memory
+  // would creep up with every frame until the heap had touched them all.
   struct Store {
-    std::unique_ptr<std::uint32_t[], TexelUnmap> texels;  // tiles * tiles tiles of kTileSize
+    std::uint32_t* texels = nullptr;  // tiles * tiles tiles of kTileSize, in region_
     std::unique_ptr<std::atomic<std::uint8_t>[]> state;
   };
+  std::shared_ptr<DomeTexelPool> pool_;
+  DomeTexelPool::Region region_;
   mutable Store store_[2][DomeTextureLayout::kLevels];
   mutable std::atomic<int> tiles_filled_{0};
 };

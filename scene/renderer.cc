@@ -415,6 +415,7 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
     auto layout = DomeTextureLayout::Create(r->dome_.options, options.texture);
     if (!layout.ok()) return layout.status();
     r->texture_ = std::make_unique<DomeTextureLayout>(std::move(*layout));
+    r->texel_pool_ = std::make_shared<DomeTexelPool>(DomeTextureFrame::StorageBytes(*r->texture_), kSpareTextureFrames);
     r->BuildTextureRecords();
   }
   if (auto s = r->device_->TakeError(); !s.ok()) return s;
@@ -486,7 +487,7 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const J
     }
   });
   if (texture_) {
-    for (auto& t : frame->texture) t = std::make_unique<DomeTextureFrame>(*texture_);
+    for (auto& t : frame->texture) t = std::make_unique<DomeTextureFrame>(*texture_, texel_pool_);
     frame->machine_positions.resize(machine_first_vertex_.back());
     for (size_t l = 0; l < machine_->links().size(); ++l) {
       const Eigen::Isometry3f upper_from_link = frame->upper_from_links[l].cast<float>();

@@ -259,6 +259,10 @@ class Renderer {
   std::vector<Eigen::AlignedBox3f> link_bounds_;            // visual mesh bounds, link frame
   std::vector<std::uint16_t> blend_lut_;
   std::unique_ptr<DomeTextureLayout> texture_;
+  // Texel storage of finished frames for the next ones: a frame has a texture per mode, and
+  // the pipeline, the viewers and the frame being prepared hold a few frames at once.
+  std::shared_ptr<DomeTexelPool> texel_pool_;
+  static constexpr int kSpareTextureFrames = 4;
   // All visual meshes as one: indices into FrameState::machine_positions, and per link the
   // first of its vertices and of its triangles (one more entry at the end: the totals).
   std::vector<std::uint32_t> machine_indices_;

@@ -137,5 +137,45 @@ TEST(DomeTextureFrame, EachTileIsBlendedOnceWhateverTheContention) {
   EXPECT_EQ(frame.Bytes(), static_cast<size_t>(tiles) * DomeTextureLayout::kTileSize * 4);
 }
 
+// A frame's storage goes back to the pool and serves the next frame, whose tiles start
+// unblended all the same: a tile the earlier frame blended is blended again, not read stale.
+TEST(DomeTexelPool, ReusedStorageStartsUnblendedAndSpareRegionsAreCapped) {
+  const DomeTextureLayout l = DefaultLayout();
+  const size_t bytes = DomeTextureFrame::StorageBytes(l);
+  EXPECT_GT(bytes, 4u << 20);  // the whole texture: megabytes, mapped, touched only where blended
+  auto pool = std::make_shared<DomeTexelPool>(bytes, 2);
+  const std::uint32_t* first_texels = nullptr;
+  {
+    DomeTextureFrame first(l, pool);
+    first_texels = first.Tile(DomePart::kGround, 0, 5, [](std::uint32_t* out) { out[0] = 0xFF000001u; });
+    EXPECT_EQ(first_texels[0], 0xFF000001u);
+  }
+  EXPECT_EQ(pool->spare(), 1);
+  {
+    DomeTextureFrame second(l, pool);
+    EXPECT_EQ(pool->spare(), 0);
+    EXPECT_EQ(second.ReadyTile(DomePart::kGround, 0, 5), nullptr);
+    int fills = 0;
+    const std::uint32_t* texels = second.Tile(DomePart::kGround, 0, 5, [&](std::uint32_t* out) {
+      ++fills;
+      out[0] = 0xFF000002u;
+    });
+    EXPECT_EQ(fills, 1);
+    EXPECT_EQ(texels, first_texels);  // the same storage, blended afresh
+    EXPECT_EQ(texels[0], 0xFF000002u);
+    EXPECT_EQ(second.tiles_filled(), 1);
+  }
+  // Three frames at once need three regions; two come back as spares, the third is unmapped.
+  {
+    DomeTextureFrame a(l, pool), b(l, pool), c(l, pool);
+    EXPECT_EQ(pool->spare(), 0);
+  }
+  EXPECT_EQ(pool->spare(), 2);
+  // A pool made for another layout is not used (the frame maps its own storage).
+  auto other = std::make_shared<DomeTexelPool>(bytes / 2, 2);
+  { DomeTextureFrame d(l, other); }
+  EXPECT_EQ(other->spare(), 0);
+}
+
 }  // namespace
 }  // namespace excaview::scene
