@@ -72,7 +72,8 @@ enum class DomePart : std::uint8_t { kGround = 0, kWall = 1 };
 class DomeTextureLayout {
  public:
   static constexpr int kLevels = 3;
-  static constexpr int kTileTexels = 32;
+  static constexpr int kTileShift = 5;
+  static constexpr int kTileTexels = 1 << kTileShift;
   static constexpr int kTileStride = kTileTexels + 1;  // a tile's row of texels, with its border
   static constexpr int kTileSize = kTileStride * kTileStride;
 

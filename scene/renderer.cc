@@ -806,14 +806,14 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
           const unsigned last = static_cast<unsigned>(g.size - 1);
           if (tx0 >= last) { tx0 = last; fx = 0; }
           if (ty0 >= last) { ty0 = last; fy = 0; }
-          const int tile = static_cast<int>((ty0 >> 5) * static_cast<unsigned>(g.tiles) + (tx0 >> 5));
+          const int tile = static_cast<int>((ty0 >> DomeTextureLayout::kTileShift) * static_cast<unsigned>(g.tiles) + (tx0 >> DomeTextureLayout::kTileShift));
           const std::uint32_t* texels = texture->ReadyTile(part, level, tile);
           if (texels == nullptr) {
             texels = texture->Tile(part, level, tile, [&](std::uint32_t* t) {
               FillTextureTile(frame, options.mode, part, level, tile, t);
             });
           }
-          BilinearRgba(texels + (ty0 & 31) * DomeTextureLayout::kTileStride + (tx0 & 31), DomeTextureLayout::kTileStride, fx,
+          BilinearRgba(texels + (ty0 & (DomeTextureLayout::kTileTexels - 1)) * DomeTextureLayout::kTileStride + (tx0 & (DomeTextureLayout::kTileTexels - 1)), DomeTextureLayout::kTileStride, fx,
                        fy, out);
         };
         // The two allowed cameras with the smallest incidence angles (Eq. 4-6).
@@ -1067,12 +1067,12 @@ bool Renderer::ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode,
       int fx = static_cast<int>(x & 15), fy = static_cast<int>(y & 15);
       if (tx0 >= last) { tx0 = last; fx = 0; }
       if (ty0 >= last) { ty0 = last; fy = 0; }
-      const int tile = static_cast<int>((ty0 >> 5) * static_cast<unsigned>(g.tiles) + (tx0 >> 5));
+      const int tile = static_cast<int>((ty0 >> DomeTextureLayout::kTileShift) * static_cast<unsigned>(g.tiles) + (tx0 >> DomeTextureLayout::kTileShift));
       if (tile != current) {
         current = tile;
         texels = texture.Tile(part, level, tile, [&](std::uint32_t* t) { FillTextureTile(frame, mode, part, level, tile, t); });
       }
-      BilinearRgba(texels + (ty0 & 31) * DomeTextureLayout::kTileStride + (tx0 & 31), DomeTextureLayout::kTileStride, fx,
+      BilinearRgba(texels + (ty0 & (DomeTextureLayout::kTileTexels - 1)) * DomeTextureLayout::kTileStride + (tx0 & (DomeTextureLayout::kTileTexels - 1)), DomeTextureLayout::kTileStride, fx,
                    fy, out);
     }
   }
