@@ -768,152 +768,152 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
   };
   // One 4 x 4 tile with its top-left pixel at (x0, y0).
   auto shade_tile = [&](int x0, int y0, Scratch& scratch) {
-        RTCIntersectContext& context = scratch.context;
-        TilePacket& packet = scratch.packet;
-        DomeTile& dome = scratch.dome;
-        TextureTile& tex = scratch.tex;
-        bool machine_tile = false;
-        if (machine_raster != nullptr) {
-          for (int i = 0; i < 16 && !machine_tile; ++i) {
-            const int x = x0 + i % kTile, y = y0 + i / kTile;
-            machine_tile = x < view.width && y < view.height && machine_raster->TriangleAt(x, y) != DomeRaster::kNoTriangle;
-          }
-        } else {
-          machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
-        }
-        if (texture != nullptr) {
-          TextureDomeTile(rays, x0, y0, machine_tile, &tex);
-          std::copy(tex.t, tex.t + 16, dome.t);
-        } else if (raster != nullptr) {
-          RasterDomeTile(*raster, rays, x0, y0, &dome);
-        } else {
-          TraceDomeTile(rays, x0, y0, &context, &packet, &dome);
-        }
+    RTCIntersectContext& context = scratch.context;
+    TilePacket& packet = scratch.packet;
+    DomeTile& dome = scratch.dome;
+    TextureTile& tex = scratch.tex;
+    bool machine_tile = false;
+    if (machine_raster != nullptr) {
+      for (int i = 0; i < 16 && !machine_tile; ++i) {
+        const int x = x0 + i % kTile, y = y0 + i / kTile;
+        machine_tile = x < view.width && y < view.height && machine_raster->TriangleAt(x, y) != DomeRaster::kNoTriangle;
+      }
+    } else {
+      machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
+    }
+    if (texture != nullptr) {
+      TextureDomeTile(rays, x0, y0, machine_tile, &tex);
+      std::copy(tex.t, tex.t + 16, dome.t);
+    } else if (raster != nullptr) {
+      RasterDomeTile(*raster, rays, x0, y0, &dome);
+    } else {
+      TraceDomeTile(rays, x0, y0, &context, &packet, &dome);
+    }
 
-        // One bilinear sample of the frame's texture, its tile blended first if no view has
-        // needed it yet.
-        auto sample_texture = [&](int i, std::uint8_t* out) {
-          if (!tex.has_point[i]) {
-            out[0] = out[1] = out[2] = 0;
-            return;
-          }
-          const DomePart part = tex.part[i];
-          const int level = tex.level[i];
-          const DomeTextureLayout::Grid& g = texture_->grid(part, level);
-          const unsigned x = static_cast<unsigned>(std::max(tex.u[i] - 8, 0)), y = static_cast<unsigned>(std::max(tex.v[i] - 8, 0));
-          unsigned tx0 = x >> 4, ty0 = y >> 4;
-          int fx = static_cast<int>(x & 15), fy = static_cast<int>(y & 15);
-          const unsigned last = static_cast<unsigned>(g.size - 1);
-          if (tx0 >= last) { tx0 = last; fx = 0; }
-          if (ty0 >= last) { ty0 = last; fy = 0; }
-          const int tile = static_cast<int>((ty0 >> DomeTextureLayout::kTileShift) * static_cast<unsigned>(g.tiles) + (tx0 >> DomeTextureLayout::kTileShift));
-          const std::uint32_t* texels = texture->ReadyTile(part, level, tile);
-          if (texels == nullptr) {
-            texels = texture->Tile(part, level, tile, [&](std::uint32_t* t) {
-              FillTextureTile(frame, options.mode, part, level, tile, t);
-            });
-          }
-          BilinearRgba(texels + (ty0 & (DomeTextureLayout::kTileTexels - 1)) * DomeTextureLayout::kTileStride + (tx0 & (DomeTextureLayout::kTileTexels - 1)), DomeTextureLayout::kTileStride, fx,
-                       fy, out);
-        };
-        // The two allowed cameras with the smallest incidence angles (Eq. 4-6).
-        auto shade_dome = [&](int i, std::uint8_t* out) {
-          if (texture != nullptr) {
-            sample_texture(i, out);
-            return;
-          }
-          Pick picks[2];
-          int n = 0;
-          if (dome.has_point[i]) {
-            const CameraMask allowed = tri_mask[dome.prims[i]];
-            for (int k = 0; k < dome.proj.count[i] && n < 2; ++k) {
-              const TileProjections::Projection& p = dome.proj.p[i][k];
-              if (!(allowed & (1u << p.camera))) continue;
-              picks[n++] = {p.camera, RoundNonNegative(p.u * 16.0f), RoundNonNegative(p.v * 16.0f),
-                            p.incidence, p.level};
-            }
-          }
-          BlendPicks(frame.mips, frame.base_level, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
-        };
-        // The depth mesh where it is drawn, over the dome where it does not cover the pixel.
-        auto shade_background = [&](int i, std::uint8_t* out) {
-          if (depth == nullptr) {
-            shade_dome(i, out);
-            return;
-          }
-          const std::uint32_t over = depth->rgba(static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile);
-          if ((over >> 24) == 0xFF) {
-            out[0] = over & 0xFF; out[1] = (over >> 8) & 0xFF; out[2] = (over >> 16) & 0xFF;
-            return;
-          }
-          shade_dome(i, out);
-          CompositeDepthLayer(over, out);
-        };
-
-        bool has_machine[16] = {};
-        Eigen::Vector3f machine[16];
-        if (machine_tile) {
-          // Only machine hits in front of the dome and the depth mesh count.
-          float tfar[16];
-          for (int i = 0; i < 16; ++i) {
-            tfar[i] = dome.t[i];
-            const int x = x0 + i % kTile, y = y0 + i / kTile;
-            if (depth && x < view.width && y < view.height) {
-              tfar[i] = std::min(tfar[i], depth->distance(static_cast<size_t>(y) * view.width + x));
-            }
-          }
-          if (machine_raster != nullptr) {
-            // The raster named the nearest machine triangle at the pixel's centre; the pixel's
-            // ray on that triangle gives what a traced ray would have hit.
-            for (int i = 0; i < 16; ++i) {
-              const int x = x0 + i % kTile, y = y0 + i / kTile;
-              if (x >= view.width || y >= view.height) continue;
-              const std::uint32_t tri = machine_raster->TriangleAt(x, y);
-              if (tri == DomeRaster::kNoTriangle) continue;
-              Eigen::Vector3f o, d;
-              rays.Ray(x, y, &o, &d);
-              float t, bu, bv;
-              if (!HitMeshTriangle(frame.machine_positions.data(), machine_indices_.data(), tri, o, d, &t, &bu, &bv) ||
-                  !(t < tfar[i]))
-                continue;
-              const int link = static_cast<int>(std::upper_bound(machine_first_triangle_.begin(), machine_first_triangle_.end(), tri) -
-                                                machine_first_triangle_.begin()) - 1;
-              const std::uint32_t* corner = &machine_indices_[3 * static_cast<size_t>(tri)];
-              const Eigen::Vector3f& p0 = frame.machine_positions[corner[0]];
-              const Eigen::Vector3f n = (frame.machine_positions[corner[1]] - p0).cross(frame.machine_positions[corner[2]] - p0);
-              machine[i] = ShadeMachineUpper(link, tri - machine_first_triangle_[link], bu, bv, n, d);
-              has_machine[i] = true;
-            }
-          } else {
-            packet.Fill(rays, x0, y0, tfar);
-            rtcInitIntersectContext(&context);
-            rtcIntersect16(packet.valid, frame.machine_scene.get(), &context, &packet.rh);
-            const RTCHit16& hit = packet.rh.hit;
-            for (int i = 0; i < 16; ++i) {
-              if (!packet.valid[i] || hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) continue;
-              const int link = frame.machine_instance_link[hit.instID[0][i]];
-              machine[i] = ShadeMachine(link, frame.upper_from_links[link], hit.primID[i], hit.u[i], hit.v[i],
-                                        {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i]);
-              has_machine[i] = true;
-            }
-          }
+    // One bilinear sample of the frame's texture, its tile blended first if no view has
+    // needed it yet.
+    auto sample_texture = [&](int i, std::uint8_t* out) {
+      if (!tex.has_point[i]) {
+        out[0] = out[1] = out[2] = 0;
+        return;
+      }
+      const DomePart part = tex.part[i];
+      const int level = tex.level[i];
+      const DomeTextureLayout::Grid& g = texture_->grid(part, level);
+      const unsigned x = static_cast<unsigned>(std::max(tex.u[i] - 8, 0)), y = static_cast<unsigned>(std::max(tex.v[i] - 8, 0));
+      unsigned tx0 = x >> 4, ty0 = y >> 4;
+      int fx = static_cast<int>(x & 15), fy = static_cast<int>(y & 15);
+      const unsigned last = static_cast<unsigned>(g.size - 1);
+      if (tx0 >= last) { tx0 = last; fx = 0; }
+      if (ty0 >= last) { ty0 = last; fy = 0; }
+      const int tile = static_cast<int>((ty0 >> DomeTextureLayout::kTileShift) * static_cast<unsigned>(g.tiles) + (tx0 >> DomeTextureLayout::kTileShift));
+      const std::uint32_t* texels = texture->ReadyTile(part, level, tile);
+      if (texels == nullptr) {
+        texels = texture->Tile(part, level, tile, [&](std::uint32_t* t) {
+          FillTextureTile(frame, options.mode, part, level, tile, t);
+        });
+      }
+      BilinearRgba(texels + (ty0 & (DomeTextureLayout::kTileTexels - 1)) * DomeTextureLayout::kTileStride + (tx0 & (DomeTextureLayout::kTileTexels - 1)), DomeTextureLayout::kTileStride, fx,
+                   fy, out);
+    };
+    // The two allowed cameras with the smallest incidence angles (Eq. 4-6).
+    auto shade_dome = [&](int i, std::uint8_t* out) {
+      if (texture != nullptr) {
+        sample_texture(i, out);
+        return;
+      }
+      Pick picks[2];
+      int n = 0;
+      if (dome.has_point[i]) {
+        const CameraMask allowed = tri_mask[dome.prims[i]];
+        for (int k = 0; k < dome.proj.count[i] && n < 2; ++k) {
+          const TileProjections::Projection& p = dome.proj.p[i][k];
+          if (!(allowed & (1u << p.camera))) continue;
+          picks[n++] = {p.camera, RoundNonNegative(p.u * 16.0f), RoundNonNegative(p.v * 16.0f),
+                        p.incidence, p.level};
         }
+      }
+      BlendPicks(frame.mips, frame.base_level, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
+    };
+    // The depth mesh where it is drawn, over the dome where it does not cover the pixel.
+    auto shade_background = [&](int i, std::uint8_t* out) {
+      if (depth == nullptr) {
+        shade_dome(i, out);
+        return;
+      }
+      const std::uint32_t over = depth->rgba(static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile);
+      if ((over >> 24) == 0xFF) {
+        out[0] = over & 0xFF; out[1] = (over >> 8) & 0xFF; out[2] = (over >> 16) & 0xFF;
+        return;
+      }
+      shade_dome(i, out);
+      CompositeDepthLayer(over, out);
+    };
+
+    bool has_machine[16] = {};
+    Eigen::Vector3f machine[16];
+    if (machine_tile) {
+      // Only machine hits in front of the dome and the depth mesh count.
+      float tfar[16];
+      for (int i = 0; i < 16; ++i) {
+        tfar[i] = dome.t[i];
+        const int x = x0 + i % kTile, y = y0 + i / kTile;
+        if (depth && x < view.width && y < view.height) {
+          tfar[i] = std::min(tfar[i], depth->distance(static_cast<size_t>(y) * view.width + x));
+        }
+      }
+      if (machine_raster != nullptr) {
+        // The raster named the nearest machine triangle at the pixel's centre; the pixel's
+        // ray on that triangle gives what a traced ray would have hit.
         for (int i = 0; i < 16; ++i) {
-          // The view's edge, not packet.valid: a rasterised tile without the machine fills no
-          // packet.
-          if (x0 + i % kTile >= view.width || y0 + i / kTile >= view.height) continue;
-          std::uint8_t* out = rgb->ptr<std::uint8_t>(y0 + i / kTile) + 3 * (x0 + i % kTile);
-          if (!has_machine[i]) {
-            shade_background(i, out);
+          const int x = x0 + i % kTile, y = y0 + i / kTile;
+          if (x >= view.width || y >= view.height) continue;
+          const std::uint32_t tri = machine_raster->TriangleAt(x, y);
+          if (tri == DomeRaster::kNoTriangle) continue;
+          Eigen::Vector3f o, d;
+          rays.Ray(x, y, &o, &d);
+          float t, bu, bv;
+          if (!HitMeshTriangle(frame.machine_positions.data(), machine_indices_.data(), tri, o, d, &t, &bu, &bv) ||
+              !(t < tfar[i]))
             continue;
-          }
-          StoreRgb(machine[i], out);
-          if (options.arm == ArmStyle::kGhost) {
-            std::uint8_t behind[3];
-            shade_background(i, behind);
-            for (int ch = 0; ch < 3; ++ch) out[ch] = Mix8(out[ch], behind[ch], ghost);
-          }
+          const int link = static_cast<int>(std::upper_bound(machine_first_triangle_.begin(), machine_first_triangle_.end(), tri) -
+                                            machine_first_triangle_.begin()) - 1;
+          const std::uint32_t* corner = &machine_indices_[3 * static_cast<size_t>(tri)];
+          const Eigen::Vector3f& p0 = frame.machine_positions[corner[0]];
+          const Eigen::Vector3f n = (frame.machine_positions[corner[1]] - p0).cross(frame.machine_positions[corner[2]] - p0);
+          machine[i] = ShadeMachineUpper(link, tri - machine_first_triangle_[link], bu, bv, n, d);
+          has_machine[i] = true;
         }
+      } else {
+        packet.Fill(rays, x0, y0, tfar);
+        rtcInitIntersectContext(&context);
+        rtcIntersect16(packet.valid, frame.machine_scene.get(), &context, &packet.rh);
+        const RTCHit16& hit = packet.rh.hit;
+        for (int i = 0; i < 16; ++i) {
+          if (!packet.valid[i] || hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) continue;
+          const int link = frame.machine_instance_link[hit.instID[0][i]];
+          machine[i] = ShadeMachine(link, frame.upper_from_links[link], hit.primID[i], hit.u[i], hit.v[i],
+                                    {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i]);
+          has_machine[i] = true;
+        }
+      }
+    }
+    for (int i = 0; i < 16; ++i) {
+      // The view's edge, not packet.valid: a rasterised tile without the machine fills no
+      // packet.
+      if (x0 + i % kTile >= view.width || y0 + i / kTile >= view.height) continue;
+      std::uint8_t* out = rgb->ptr<std::uint8_t>(y0 + i / kTile) + 3 * (x0 + i % kTile);
+      if (!has_machine[i]) {
+        shade_background(i, out);
+        continue;
+      }
+      StoreRgb(machine[i], out);
+      if (options.arm == ArmStyle::kGhost) {
+        std::uint8_t behind[3];
+        shade_background(i, behind);
+        for (int ch = 0; ch < 3; ++ch) out[ch] = Mix8(out[ch], behind[ch], ghost);
+      }
+    }
   };
 
   if (texture != nullptr) {
