@@ -197,6 +197,24 @@ inline DomeLanes EvalDome(const PixelRays& rays, const DomeTextureLayout& tex, _
 }
 #endif
 
+// Where a sample of the dome texture at (u, v) falls (1/16 texel at its level, texel centres
+// at +8): its tile, its top-left texel's place in the tile's texels and the 4-bit fractions,
+// clamped at the grid's last texel.
+struct TexturePlace {
+  int tile, offset, fx, fy;
+};
+inline TexturePlace PlaceInTexture(const DomeTextureLayout::Grid& g, int u, int v) {
+  constexpr int kShift = DomeTextureLayout::kTileShift, kMask = DomeTextureLayout::kTileTexels - 1;
+  const unsigned x = static_cast<unsigned>(std::max(u - 8, 0)), y = static_cast<unsigned>(std::max(v - 8, 0));
+  unsigned tx = x >> 4, ty = y >> 4;
+  int fx = static_cast<int>(x & 15), fy = static_cast<int>(y & 15);
+  const unsigned last = static_cast<unsigned>(g.size - 1);
+  if (tx >= last) { tx = last; fx = 0; }
+  if (ty >= last) { ty = last; fy = 0; }
+  return {static_cast<int>((ty >> kShift) * static_cast<unsigned>(g.tiles) + (tx >> kShift)),
+          static_cast<int>((ty & kMask) * DomeTextureLayout::kTileStride + (tx & kMask)), fx, fy};
+}
+
 // A camera chosen for a dome point: its pixel in 1/16 px and its incidence in ViewCache units.
 struct Pick {
   int camera = -1;
@@ -799,22 +817,11 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
       }
       const DomePart part = tex.part[i];
       const int level = tex.level[i];
-      const DomeTextureLayout::Grid& g = texture_->grid(part, level);
-      const unsigned x = static_cast<unsigned>(std::max(tex.u[i] - 8, 0)), y = static_cast<unsigned>(std::max(tex.v[i] - 8, 0));
-      unsigned tx0 = x >> 4, ty0 = y >> 4;
-      int fx = static_cast<int>(x & 15), fy = static_cast<int>(y & 15);
-      const unsigned last = static_cast<unsigned>(g.size - 1);
-      if (tx0 >= last) { tx0 = last; fx = 0; }
-      if (ty0 >= last) { ty0 = last; fy = 0; }
-      const int tile = static_cast<int>((ty0 >> DomeTextureLayout::kTileShift) * static_cast<unsigned>(g.tiles) + (tx0 >> DomeTextureLayout::kTileShift));
-      const std::uint32_t* texels = texture->ReadyTile(part, level, tile);
-      if (texels == nullptr) {
-        texels = texture->Tile(part, level, tile, [&](std::uint32_t* t) {
-          FillTextureTile(frame, options.mode, part, level, tile, t);
-        });
-      }
-      BilinearRgba(texels + (ty0 & (DomeTextureLayout::kTileTexels - 1)) * DomeTextureLayout::kTileStride + (tx0 & (DomeTextureLayout::kTileTexels - 1)), DomeTextureLayout::kTileStride, fx,
-                   fy, out);
+      const TexturePlace p = PlaceInTexture(texture_->grid(part, level), tex.u[i], tex.v[i]);
+      const std::uint32_t* texels = texture->Tile(part, level, p.tile, [&](std::uint32_t* t) {
+        FillTextureTile(frame, options.mode, part, level, p.tile, t);
+      });
+      BilinearRgba(texels + p.offset, DomeTextureLayout::kTileStride, p.fx, p.fy, out);
     };
     // The two allowed cameras with the smallest incidence angles (Eq. 4-6).
     auto shade_dome = [&](int i, std::uint8_t* out) {
@@ -1036,7 +1043,6 @@ bool Renderer::ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode,
 
   const DomePart part = ground ? DomePart::kGround : DomePart::kWall;
   const DomeTextureLayout::Grid& g = layout.grid(part, level);
-  const unsigned last = static_cast<unsigned>(g.size - 1);
   const __m128 scale = _mm_set1_ps(16.0f / static_cast<float>(1 << level));
   const __m128 wx_lo = _mm_setr_ps(0.0f, 1.0f / e, 2.0f / e, 3.0f / e);
   const __m128 wx_hi = _mm_setr_ps(4.0f / e, 5.0f / e, 6.0f / e, 1.0f);
@@ -1062,18 +1068,12 @@ bool Renderer::ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode,
     }
     std::uint8_t* out = rgb->ptr<std::uint8_t>(y0 + row) + 3 * x0;
     for (int j = 0; j < B; ++j, out += 3) {
-      const unsigned x = static_cast<unsigned>(std::max(us[j] - 8, 0)), y = static_cast<unsigned>(std::max(vs[j] - 8, 0));
-      unsigned tx0 = x >> 4, ty0 = y >> 4;
-      int fx = static_cast<int>(x & 15), fy = static_cast<int>(y & 15);
-      if (tx0 >= last) { tx0 = last; fx = 0; }
-      if (ty0 >= last) { ty0 = last; fy = 0; }
-      const int tile = static_cast<int>((ty0 >> DomeTextureLayout::kTileShift) * static_cast<unsigned>(g.tiles) + (tx0 >> DomeTextureLayout::kTileShift));
-      if (tile != current) {
-        current = tile;
-        texels = texture.Tile(part, level, tile, [&](std::uint32_t* t) { FillTextureTile(frame, mode, part, level, tile, t); });
+      const TexturePlace p = PlaceInTexture(g, us[j], vs[j]);
+      if (p.tile != current) {
+        current = p.tile;
+        texels = texture.Tile(part, level, p.tile, [&](std::uint32_t* t) { FillTextureTile(frame, mode, part, level, p.tile, t); });
       }
-      BilinearRgba(texels + (ty0 & (DomeTextureLayout::kTileTexels - 1)) * DomeTextureLayout::kTileStride + (tx0 & (DomeTextureLayout::kTileTexels - 1)), DomeTextureLayout::kTileStride, fx,
-                   fy, out);
+      BilinearRgba(texels + p.offset, DomeTextureLayout::kTileStride, p.fx, p.fy, out);
     }
   }
   return true;
