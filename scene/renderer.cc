@@ -95,10 +95,7 @@ inline void BilinearRgba(const std::uint32_t* p, int stride, int fx, int fy, std
 // length.
 struct DomeLanes {
   __m128 t, u, v;  // distance along the unit ray, level-0 texture coordinates
-  // Along an orthographic view's rays 1; along a pinhole's, 1 / (distance along the
-  // unnormalised direction R (px, py, f)), which is affine in the pixel position over any
-  // plane: u q, v q and q interpolate exactly there (perspective-correct interpolation).
-  __m128 q;
+  __m128 s;  // distance along the unnormalised direction (a pinhole's R (px, py, f))
   __m128 x, y;  // the hit point in the upper frame (x, y)
   int hit, ground, octant[3];  // movemasks: hit, on the ground, signs of the wall point
 };
@@ -183,7 +180,7 @@ inline DomeLanes EvalDome(const PixelRays& rays, const DomeTextureLayout& tex, _
   const __m128 uw = _mm_mul_ps(_mm_add_ps(fx, one), wh), vw = _mm_mul_ps(_mm_add_ps(fy, one), wh);
   DomeLanes l;
   l.t = _mm_mul_ps(t, len);
-  l.q = rays.pinhole ? _mm_div_ps(one, t) : one;
+  l.s = t;
   l.x = hx;
   l.y = hy;
   l.u = _mm_blendv_ps(uw, ug, ground);
@@ -998,11 +995,14 @@ bool Renderer::ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode,
   // Interpolated from the corners, bilinearly in u q, v q and q and divided back: on the
   // ground (u, v) are the ground point's x and y, exact in a plane, and go through the ground
   // map per pixel; on the wall they are the texture coordinates.
+  // The weight q: along an orthographic view's rays 1; along a pinhole's 1 / s, which is
+  // affine in the pixel position over any plane, so u q, v q and q interpolate exactly there.
   const bool on_ground = ground != 0;
+  const __m128 weight = rays.pinhole ? _mm_div_ps(_mm_set1_ps(1.0f), c.s) : _mm_set1_ps(1.0f);
   alignas(16) float cu[4], cv[4], cq[4], mu[4], mv[4];
-  _mm_store_ps(cu, _mm_mul_ps(on_ground ? c.x : c.u, c.q));
-  _mm_store_ps(cv, _mm_mul_ps(on_ground ? c.y : c.v, c.q));
-  _mm_store_ps(cq, c.q);
+  _mm_store_ps(cu, _mm_mul_ps(on_ground ? c.x : c.u, weight));
+  _mm_store_ps(cv, _mm_mul_ps(on_ground ? c.y : c.v, weight));
+  _mm_store_ps(cq, weight);
   _mm_store_ps(mu, m.u);
   _mm_store_ps(mv, m.v);
   // Texture coordinates from what is interpolated.
