@@ -33,6 +33,9 @@ struct PixelRays {
   void Ray(int x, int y, Eigen::Vector3f* origin, Eigen::Vector3f* dir) const {
     RayAt(static_cast<float>(x) + 0.5f, static_cast<float>(y) + 0.5f, origin, dir);
   }
+  // How wide one pixel is, in metres, across a ray at distance t (a pinhole's on its axis;
+  // off the axis a pixel is slightly narrower): what a surface there is sampled at.
+  float Footprint(float t) const { return pinhole ? t / focal : mpp; }
 
   int width, height;
   bool pinhole;

@@ -9,6 +9,7 @@
 #endif
 #include <cmath>
 #include <limits>
+#include <map>
 
 #include <opencv2/imgproc.hpp>
 #include <tbb/parallel_for.h>
@@ -264,6 +265,45 @@ inline void BlendPicks(const Mips& mips, const std::vector<int>& base_level, Pic
 #endif
 }
 
+// A texture's mip levels as 0xAABBGGRR texels: level 0 is `rgb` itself, each next one half as
+// wide (area average), down to where a level would be narrower than 2 texels.
+std::vector<cv::Mat> RgbaLevels(const cv::Mat& rgb) {
+  std::vector<cv::Mat> levels(1);
+  cv::cvtColor(rgb, levels[0], cv::COLOR_RGB2RGBA);
+  while (std::min(levels.back().cols, levels.back().rows) >= 4) {
+    cv::Mat next;
+    cv::resize(levels.back(), next, cv::Size((levels.back().cols + 1) / 2, (levels.back().rows + 1) / 2), 0, 0,
+               cv::INTER_AREA);
+    levels.push_back(std::move(next));
+  }
+  return levels;
+}
+
+// Level-0 texels per metre of each triangle's surface: the square root of its texture area
+// over its surface area. Infinite for a triangle without area, so that it takes the
+// coarsest level.
+std::vector<float> TexelsPerMetre(const TriangleMesh& mesh, const cv::Mat& texture) {
+  std::vector<float> out(mesh.num_triangles());
+  const double texels = static_cast<double>(texture.cols) * texture.rows;
+  for (size_t t = 0; t < out.size(); ++t) {
+    const std::uint32_t* i = &mesh.indices[3 * t];
+    const Eigen::Vector2f a = mesh.uvs[i[1]] - mesh.uvs[i[0]], b = mesh.uvs[i[2]] - mesh.uvs[i[0]];
+    const double uv_area = 0.5 * std::abs(static_cast<double>(a.x()) * b.y() - static_cast<double>(a.y()) * b.x()) * texels;
+    const double area = 0.5 * static_cast<double>(
+        (mesh.positions[i[1]] - mesh.positions[i[0]]).cross(mesh.positions[i[2]] - mesh.positions[i[0]]).norm());
+    out[t] = area > 0.0 ? static_cast<float>(std::sqrt(uv_area / area)) : std::numeric_limits<float>::infinity();
+  }
+  return out;
+}
+
+// floor(log2(x)) for x >= 1 from the float's exponent (x < 1: 0), capped at `max`.
+inline int FloorLog2(float x, int max) {
+  if (!(x >= 2.0f)) return 0;
+  std::uint32_t bits;
+  std::memcpy(&bits, &x, 4);
+  return std::min(static_cast<int>((bits >> 23) & 0xFF) - 127, max);
+}
+
 inline std::uint8_t Mix8(int a, int b, int weight_a) {
   return static_cast<std::uint8_t>((a * weight_a + b * (256 - weight_a) + 128) >> 8);
 }
@@ -399,6 +439,18 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
   ScenePtr fixed_scene = r->device_->MakeInstanceScene(fixed);
   r->map_ = DomeCameraMap::Build(r->dome_, rig.cameras, fixed.empty() ? nullptr : fixed_scene.get());
   for (const MachineLink& link : r->machine_->links()) r->link_bounds_.push_back(link.visual.Bounds());
+  std::map<const Texture*, std::shared_ptr<const std::vector<cv::Mat>>> texture_levels;  // one per image
+  for (const MachineLink& link : r->machine_->links()) {
+    MachineSurface& surface = r->machine_surfaces_.emplace_back();
+    const TriangleMesh& mesh = link.visual;
+    if (!mesh.texture || mesh.uvs.size() != mesh.positions.size() || mesh.texture->rgb.cols < 2 ||
+        mesh.texture->rgb.rows < 2)
+      continue;
+    auto& levels = texture_levels[mesh.texture.get()];
+    if (!levels) levels = std::make_shared<const std::vector<cv::Mat>>(RgbaLevels(mesh.texture->rgb));
+    surface.levels = levels;
+    surface.texels_per_metre = TexelsPerMetre(mesh, mesh.texture->rgb);
+  }
   r->fov_triangle_mask_ = TriangleMasks(r->dome_.indices, r->map_.fov_mask);
   r->neutral_upper_from_links_ = upper_from_links;
   r->body_scene_ = std::move(fixed_scene);
@@ -600,8 +652,30 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
 }
 
 Eigen::Vector3f Renderer::ShadeMachineUpper(int link, unsigned prim, float u, float v, const Eigen::Vector3f& n_upper,
-                                            const Eigen::Vector3f& d) const {
-  const Eigen::Vector3f albedo = machine_->links()[link].visual.AlbedoAt(prim, u, v);
+                                            const Eigen::Vector3f& d, float footprint_m) const {
+  const TriangleMesh& mesh = machine_->links()[link].visual;
+  const MachineSurface& surface = machine_surfaces_[link];
+  Eigen::Vector3f albedo;
+  if (!surface.levels) {
+    albedo = mesh.AlbedoAt(prim, u, v);
+  } else {
+    // The coarsest level whose texels are not wider than the pixel's footprint, as for the
+    // dome: nothing gets blurrier than the view, and a far surface reads few texels.
+    const std::vector<cv::Mat>& levels = *surface.levels;
+    const cv::Mat& img = levels[FloorLog2(surface.texels_per_metre[prim] * footprint_m, static_cast<int>(levels.size()) - 1)];
+    const std::uint32_t* tri = &mesh.indices[3 * static_cast<size_t>(prim)];
+    const Eigen::Vector2f uv = (1.0f - u - v) * mesh.uvs[tri[0]] + u * mesh.uvs[tri[1]] + v * mesh.uvs[tri[2]];
+    // OpenGL's texture coordinates (Texture), repeating; texel centres at +8 in 1/16 texel.
+    const int U = RoundNonNegative((uv.x() - std::floor(uv.x())) * static_cast<float>(16 * img.cols));
+    const int V = RoundNonNegative((1.0f - (uv.y() - std::floor(uv.y()))) * static_cast<float>(16 * img.rows));
+    const int x = std::max(U - 8, 0), y = std::max(V - 8, 0);
+    int x0 = x >> 4, y0 = y >> 4, fx = x & 15, fy = y & 15;
+    if (x0 >= img.cols - 1) { x0 = img.cols - 2; fx = 16; }
+    if (y0 >= img.rows - 1) { y0 = img.rows - 2; fy = 16; }
+    std::uint8_t rgb[3];
+    BilinearRgba(img.ptr<std::uint32_t>(y0) + x0, static_cast<int>(img.step / 4), fx, fy, rgb);
+    albedo = {static_cast<float>(rgb[0]), static_cast<float>(rgb[1]), static_cast<float>(rgb[2])};
+  }
   const Eigen::Vector3f n = n_upper.normalized();
   // Headlight plus a fixed sun: enough shape cues without pretending to be a lighting model.
   const Eigen::Vector3f sun = Eigen::Vector3f(0.3f, 0.2f, 0.93f).normalized();
@@ -885,7 +959,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
           const std::uint32_t* corner = &machine_indices_[3 * static_cast<size_t>(tri)];
           const Eigen::Vector3f& p0 = frame.machine_positions[corner[0]];
           const Eigen::Vector3f n = (frame.machine_positions[corner[1]] - p0).cross(frame.machine_positions[corner[2]] - p0);
-          machine[i] = ShadeMachineUpper(link, tri - machine_first_triangle_[link], bu, bv, n, d);
+          machine[i] = ShadeMachineUpper(link, tri - machine_first_triangle_[link], bu, bv, n, d, rays.Footprint(t));
           has_machine[i] = true;
         }
       } else {
@@ -897,7 +971,8 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
           if (!packet.valid[i] || hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) continue;
           const int link = frame.machine_instance_link[hit.instID[0][i]];
           machine[i] = ShadeMachine(link, frame.upper_from_links[link], hit.primID[i], hit.u[i], hit.v[i],
-                                    {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i]);
+                                    {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i],
+                                    rays.Footprint(packet.rh.ray.tfar[i]));
           has_machine[i] = true;
         }
       }
@@ -1175,8 +1250,9 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
             continue;
           }
           const int link = frame.moving_instance_link[hit.instID[0][i]];
-          const Eigen::Vector3f machine = ShadeMachine(link, frame.upper_from_links[link], hit.primID[i], hit.u[i],
-                                                       hit.v[i], {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i]);
+          const Eigen::Vector3f machine =
+              ShadeMachine(link, frame.upper_from_links[link], hit.primID[i], hit.u[i], hit.v[i],
+                           {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i], rays.Footprint(packet.rh.ray.tfar[i]));
           if (options.arm == ArmStyle::kGhost) {
             // Behind a ghosted arm is the dome, never the body: the arm hides the body only
             // where it is in front of it, and ghosting shows the restored background there.
@@ -1518,8 +1594,9 @@ void Renderer::BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d
           if (!packet.valid[i] || hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) continue;
           const size_t pixel = static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile;
           const int link = body_instance_link_[hit.instID[0][i]];
-          const Eigen::Vector3f c = ShadeMachine(link, neutral_upper_from_links_[link], hit.primID[i], hit.u[i], hit.v[i],
-                                                 {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i]);
+          const Eigen::Vector3f c =
+              ShadeMachine(link, neutral_upper_from_links_[link], hit.primID[i], hit.u[i], hit.v[i],
+                           {hit.Ng_x[i], hit.Ng_y[i], hit.Ng_z[i]}, packet.dirs[i], rays.Footprint(packet.rh.ray.tfar[i]));
           std::uint8_t rgb8[3];
           StoreRgb(c, rgb8);
           cache->body_rgb[pixel] = 0xFF000000u | rgb8[0] | (rgb8[1] << 8) | (rgb8[2] << 16);

@@ -228,14 +228,15 @@ class Renderer {
   // camera that images them and picks each one's mip level from its neighbours in the tile.
   void ProjectTile(const int has_point[16], const unsigned prims[16], const float bary_u[16], const float bary_v[16],
                    TileProjections* out) const;
-  // Textured, shaded colour of a machine hit (0..255), seen along `d` (upper frame).
+  // Textured, shaded colour of a machine hit (0..255), seen along `d` (upper frame) by a pixel
+  // `footprint_m` wide there (PixelRays::Footprint), which picks the texture's level.
   Eigen::Vector3f ShadeMachine(int link, const Eigen::Isometry3d& upper_from_link, unsigned prim, float u, float v,
-                               const Eigen::Vector3f& ng_link, const Eigen::Vector3f& d) const {
-    return ShadeMachineUpper(link, prim, u, v, upper_from_link.linear().cast<float>() * ng_link, d);
+                               const Eigen::Vector3f& ng_link, const Eigen::Vector3f& d, float footprint_m) const {
+    return ShadeMachineUpper(link, prim, u, v, upper_from_link.linear().cast<float>() * ng_link, d, footprint_m);
   }
   // The same with the surface normal `n_upper` (any length) already in the upper frame.
   Eigen::Vector3f ShadeMachineUpper(int link, unsigned prim, float u, float v, const Eigen::Vector3f& n_upper,
-                                    const Eigen::Vector3f& d) const;
+                                    const Eigen::Vector3f& d, float footprint_m) const;
   // Weight of the better camera (0..256) from the difference of two incidence angles in
   // ViewCache units: seed 000 Eq. 6 tabulated once per rig.
   int BlendWeight(int incidence_diff) const {
@@ -257,6 +258,15 @@ class Renderer {
   std::vector<BoundingSphere> body_spheres_;                // bound the fixed links, upper frame
   std::vector<Eigen::Isometry3d> neutral_upper_from_links_;  // exact for the fixed links
   std::vector<Eigen::AlignedBox3f> link_bounds_;            // visual mesh bounds, link frame
+  // Each link's visual surface as the shading samples it: its texture's mip levels (0xAABBGGRR
+  // texels; level 0 is the texture, each next one half as wide; null: untextured) and, per
+  // triangle, how many level-0 texels span a metre of it. A view far from the machine then
+  // reads a few coarse texels instead of scattered ones across the full-size texture.
+  struct MachineSurface {
+    std::shared_ptr<const std::vector<cv::Mat>> levels;
+    std::vector<float> texels_per_metre;
+  };
+  std::vector<MachineSurface> machine_surfaces_;
   std::vector<std::uint16_t> blend_lut_;
   std::unique_ptr<DomeTextureLayout> texture_;
   // Texel storage of finished frames for the next ones: a frame has a texture per mode, and
