@@ -63,7 +63,7 @@ bool DomeRaster::Covers(const Setup& s, int x, int y) {
   return true;
 }
 
-void DomeRaster::AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const {
+void DomeRaster::AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, ChunkOutput* out) const {
   Projected q[3];
   for (int i = 0; i < 3; ++i) {
     q[i] = Project(p[i]);
@@ -76,7 +76,7 @@ void DomeRaster::AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, st
   AddProjected(c, triangle, out);
 }
 
-void DomeRaster::AddProjected(const Projected* c[3], std::uint32_t triangle, std::vector<Setup>* out) const {
+void DomeRaster::AddProjected(const Projected* c[3], std::uint32_t triangle, ChunkOutput* out) const {
   Setup s;
   for (int i = 0; i < 3; ++i) {
     s.x[i] = c[i]->x;
@@ -101,9 +101,71 @@ void DomeRaster::AddProjected(const Projected* c[3], std::uint32_t triangle, std
     std::swap(s.y[1], s.y[2]);
     std::swap(order[1], order[2]);
   }
-  // A triangle whose box holds a few pixel centres often covers none of them: test those
-  // here (the same edge functions as ScanBand) rather than carry it to the scan.
-  if ((s.x1 - s.x0 + 1) * (s.y1 - s.y0 + 1) <= 4) {
+  // A triangle whose box holds a few pixel centres often covers none of them, and one that
+  // does covers one or two: test those here (the same edge functions and tie rule as
+  // ScanBand) and keep the covered centres with the nearness interpolated there.
+  const bool few_centres = (s.x1 - s.x0 + 1) * (s.y1 - s.y0 + 1) <= kSplatMaxCentres;
+  if (few_centres && !reference_scan_ && max_x - min_x <= kSplatMaxExtent && max_y - min_y <= kSplatMaxExtent) {
+    // Relative to corner 0 every term stays below 2^26.
+    std::int32_t dx[3], dy[3], tie[3], rx[3], ry[3];
+    for (int i = 0; i < 3; ++i) {
+      const int j = (i + 1) % 3;
+      dx[i] = s.x[j] - s.x[i];
+      dy[i] = s.y[j] - s.y[i];
+      tie[i] = dy[i] > 0 || (dy[i] == 0 && dx[i] < 0) ? 1 : 0;
+      rx[i] = s.x[i] - s.x[0];
+      ry[i] = s.y[i] - s.y[0];
+    }
+    // Edge i's function at a point is twice the area it spans with that edge: the weight of
+    // the corner opposite, times twice the triangle's area. Nearness is affine in the image,
+    // so weighting the corners' values this way gives it exactly at the point.
+    const float n0 = c[order[0]]->nearness, n1 = c[order[1]]->nearness, n2 = c[order[2]]->nearness;
+    const float inv_area2 = 1.0f / static_cast<float>(area2 < 0 ? -area2 : area2);
+#if defined(__SSE4_1__)
+    // The box's centres in the four lanes, without a branch per centre: whether a tiny
+    // triangle covers one is a coin toss the branch predictor loses. Lane l is centre
+    // (x0 + l % w, y0 + l / w) of a box w wide.
+    alignas(16) static constexpr std::int32_t kLaneX[5][4] = {{}, {0, 0, 0, 0}, {0, 1, 0, 1}, {0, 1, 2, 0}, {0, 1, 2, 3}};
+    alignas(16) static constexpr std::int32_t kLaneY[5][4] = {{}, {0, 1, 2, 3}, {0, 0, 1, 1}, {0, 0, 0, 1}, {0, 0, 0, 0}};
+    const int w = s.x1 - s.x0 + 1, centres = w * (s.y1 - s.y0 + 1);
+    const __m128i lx = _mm_load_si128(reinterpret_cast<const __m128i*>(kLaneX[w]));
+    const __m128i ly = _mm_load_si128(reinterpret_cast<const __m128i*>(kLaneY[w]));
+    const __m128i px = _mm_add_epi32(_mm_slli_epi32(lx, kSubpixelBits), _mm_set1_epi32(s.x0 * 256 + 128 - s.x[0]));
+    const __m128i py = _mm_add_epi32(_mm_slli_epi32(ly, kSubpixelBits), _mm_set1_epi32(s.y0 * 256 + 128 - s.y[0]));
+    __m128i e[3];
+    __m128i inside = _mm_cmpgt_epi32(_mm_set1_epi32(centres), _mm_setr_epi32(0, 1, 2, 3));
+    for (int i = 0; i < 3; ++i) {
+      e[i] = _mm_sub_epi32(_mm_mullo_epi32(_mm_set1_epi32(dx[i]), _mm_sub_epi32(py, _mm_set1_epi32(ry[i]))),
+                           _mm_mullo_epi32(_mm_set1_epi32(dy[i]), _mm_sub_epi32(px, _mm_set1_epi32(rx[i]))));
+      inside = _mm_and_si128(inside, _mm_cmpgt_epi32(_mm_add_epi32(e[i], _mm_set1_epi32(tie[i])), _mm_setzero_si128()));
+    }
+    int mask = _mm_movemask_ps(_mm_castsi128_ps(inside));
+    if (mask == 0) return;
+    alignas(16) float nearness[4];
+    _mm_store_ps(nearness, _mm_mul_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_cvtepi32_ps(e[1]), _mm_set1_ps(n0)),
+                                                            _mm_mul_ps(_mm_cvtepi32_ps(e[2]), _mm_set1_ps(n1))),
+                                                 _mm_mul_ps(_mm_cvtepi32_ps(e[0]), _mm_set1_ps(n2))),
+                                      _mm_set1_ps(inv_area2)));
+    for (; mask != 0; mask &= mask - 1) {
+      const int l = __builtin_ctz(static_cast<unsigned>(mask));
+      out->splats.push_back({s.x0 + kLaneX[w][l], s.y0 + kLaneY[w][l], nearness[l], triangle});
+    }
+#else
+    for (int y = s.y0; y <= s.y1; ++y) {
+      const std::int32_t py = y * 256 + 128 - s.y[0];
+      for (int x = s.x0; x <= s.x1; ++x) {
+        const std::int32_t px = x * 256 + 128 - s.x[0];
+        std::int32_t e[3];
+        for (int i = 0; i < 3; ++i) e[i] = dx[i] * (py - ry[i]) - dy[i] * (px - rx[i]);
+        if (e[0] + tie[0] <= 0 || e[1] + tie[1] <= 0 || e[2] + tie[2] <= 0) continue;
+        const float nearness = (static_cast<float>(e[1]) * n0 + static_cast<float>(e[2]) * n1 + static_cast<float>(e[0]) * n2) * inv_area2;
+        out->splats.push_back({x, y, nearness, triangle});
+      }
+    }
+#endif
+    return;
+  }
+  if (few_centres) {
     bool covers = false;
     for (int y = s.y0; y <= s.y1 && !covers; ++y) {
       for (int x = s.x0; x <= s.x1 && !covers; ++x) covers = Covers(s, x, y);
@@ -124,10 +186,10 @@ void DomeRaster::AddProjected(const Projected* c[3], std::uint32_t triangle, std
   s.depth_b = static_cast<float>(b);
   s.depth_c = static_cast<float>(a0.nearness - a * a0.u - b * a0.v);
   s.triangle = triangle;
-  out->push_back(s);
+  out->setups.push_back(s);
 }
 
-void DomeRaster::AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const {
+void DomeRaster::AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, ChunkOutput* out) const {
   // Planes (n . p + d >= 0 inside) in the view frame: in front of the eye and inside the guard
   // band on each side.
   struct Plane { Eigen::Vector3f n; float d; };
@@ -189,7 +251,7 @@ void DomeRaster::ScanBand(int band) {
     }
     // A wide triangle leaves much of its box empty: its rows are cut to the pixels inside all
     // three edges first, and only the depth test runs per pixel.
-    const bool spans = !box_scan_only_ && s.x1 - s.x0 + 1 >= kSpanMinWidth;
+    const bool spans = !reference_scan_ && s.x1 - s.x0 + 1 >= kSpanMinWidth;
     for (int y = y0; y <= y1; ++y) {
       const float row_depth = s.depth_b * (y + 0.5f) + s.depth_c;
       std::uint32_t* tri = triangle_.data() + static_cast<size_t>(y) * width_;
@@ -250,13 +312,22 @@ void DomeRaster::ScanBand(int band) {
       for (int i = 0; i < 3; ++i) e_row[i] += step_y[i];
     }
   }
+  for (std::uint32_t k = band_splat_start_[band]; k < band_splat_start_[band + 1]; ++k) {
+    const Splat& p = band_splats_[k];
+    const size_t pixel = static_cast<size_t>(p.y) * width_ + p.x;
+    if (p.nearness > nearness_[pixel]) {
+      nearness_[pixel] = p.nearness;
+      triangle_[pixel] = p.triangle;
+    }
+  }
 }
 
 size_t DomeRaster::Bytes() const {
   size_t chunks = 0;
-  for (const std::vector<Setup>& c : chunk_setups_) chunks += c.capacity() * sizeof(Setup);
+  for (const ChunkOutput& c : chunks_) chunks += c.setups.capacity() * sizeof(Setup) + c.splats.capacity() * sizeof(Splat);
   return view_positions_.capacity() * sizeof(Eigen::Vector3f) + projected_.capacity() * sizeof(Projected) + chunks +
-         band_items_.capacity() * sizeof(const Setup*) +
+         band_items_.capacity() * sizeof(const Setup*) + band_splats_.capacity() * sizeof(Splat) +
+         band_splat_start_.capacity() * sizeof(std::uint32_t) +
          (band_start_.capacity() + band_cursor_.capacity() + triangle_.capacity()) * sizeof(std::uint32_t) +
          nearness_.capacity() * sizeof(float);
 }
@@ -303,10 +374,11 @@ void DomeRaster::Draw(const std::vector<Eigen::Vector3f>& positions, const std::
   // Set up every triangle (in parallel, per chunk), then sort them into bands of rows.
   const size_t num_triangles = indices.size() / 3;
   const size_t chunks = (num_triangles + kChunkTriangles - 1) / kChunkTriangles;
-  chunk_setups_.resize(chunks);
+  chunks_.resize(chunks);
   tbb::parallel_for(size_t{0}, chunks, [&](size_t chunk) {
-    std::vector<Setup>& out = chunk_setups_[chunk];
-    out.clear();
+    ChunkOutput& out = chunks_[chunk];
+    out.setups.clear();
+    out.splats.clear();
     const size_t t_end = std::min(num_triangles, (chunk + 1) * kChunkTriangles);
     for (size_t t = chunk * kChunkTriangles; t < t_end; ++t) {
       const std::uint32_t* k = &indices[3 * t];
@@ -329,26 +401,42 @@ void DomeRaster::Draw(const std::vector<Eigen::Vector3f>& positions, const std::
   // the depth test resolves by): no merged copy of the setups.
   const int bands = (height_ + kBandRows - 1) / kBandRows;
   band_start_.assign(static_cast<size_t>(bands) + 1, 0);
+  band_splat_start_.assign(static_cast<size_t>(bands) + 1, 0);
   PixelBounds b{width_, height_, -1, -1};
-  for (const std::vector<Setup>& c : chunk_setups_) {
-    for (const Setup& s : c) {
+  for (const ChunkOutput& c : chunks_) {
+    for (const Setup& s : c.setups) {
       for (int band = s.y0 / kBandRows; band <= s.y1 / kBandRows; ++band) ++band_start_[band + 1];
       b.x0 = std::min(b.x0, s.x0);
       b.y0 = std::min(b.y0, s.y0);
       b.x1 = std::max(b.x1, s.x1);
       b.y1 = std::max(b.y1, s.y1);
     }
+    for (const Splat& p : c.splats) {
+      ++band_splat_start_[p.y / kBandRows + 1];
+      b.x0 = std::min(b.x0, p.x);
+      b.y0 = std::min(b.y0, p.y);
+      b.x1 = std::max(b.x1, p.x);
+      b.y1 = std::max(b.y1, p.y);
+    }
   }
   if (!b.empty()) bounds_ = b;
-  for (int band = 0; band < bands; ++band) band_start_[band + 1] += band_start_[band];
+  for (int band = 0; band < bands; ++band) {
+    band_start_[band + 1] += band_start_[band];
+    band_splat_start_[band + 1] += band_splat_start_[band];
+  }
   band_items_.resize(band_start_[bands]);
+  band_splats_.resize(band_splat_start_[bands]);
   {
     std::vector<std::uint32_t>& cursor = band_cursor_;
     cursor.assign(band_start_.begin(), band_start_.end() - 1);
-    for (const std::vector<Setup>& c : chunk_setups_) {
-      for (const Setup& s : c) {
+    for (const ChunkOutput& c : chunks_) {
+      for (const Setup& s : c.setups) {
         for (int band = s.y0 / kBandRows; band <= s.y1 / kBandRows; ++band) band_items_[cursor[band]++] = &s;
       }
+    }
+    cursor.assign(band_splat_start_.begin(), band_splat_start_.end() - 1);
+    for (const ChunkOutput& c : chunks_) {
+      for (const Splat& p : c.splats) band_splats_[cursor[p.y / kBandRows]++] = p;
     }
   }
   tbb::parallel_for(0, bands, [&](int band) { ScanBand(band); });

@@ -46,9 +46,10 @@ class DomeRaster {
     bool empty() const { return x0 > x1 || y0 > y1; }
   };
   const PixelBounds& bounds() const { return bounds_; }
-  // Scans every triangle's whole bounding box with the edge tests per pixel, as narrow ones
-  // always are: the reference that wide triangles' exact row spans must match (tests).
-  void set_box_scan_only(bool on) { box_scan_only_ = on; }
+  // Sets every triangle up with its depth plane and scans its whole bounding box with the edge
+  // tests per pixel, as mid-sized ones always are: the reference that wide triangles' exact
+  // row spans and tiny triangles' splats must match (tests).
+  void set_reference_scan(bool on) { reference_scan_ = on; }
   // Memory held by its buffers (their capacity), bytes.
   size_t Bytes() const;
 
@@ -69,14 +70,27 @@ class DomeRaster {
     std::int32_t x, y;
     std::uint32_t outside;
   };
+  // A pixel centre that a tiny triangle covers, with the triangle's nearness there. Most
+  // triangles of a dense mesh seen from afar cover one or two pixel centres: they are tested
+  // and interpolated at those centres right away, without a depth plane or a scan.
+  struct Splat {
+    std::int32_t x, y;
+    float nearness;
+    std::uint32_t triangle;
+  };
+  // What one chunk of triangles adds: setups to scan and splats.
+  struct ChunkOutput {
+    std::vector<Setup> setups;
+    std::vector<Splat> splats;
+  };
   Projected Project(const Eigen::Vector3f& p) const;
   // Adds the triangle with view-space corners `p` (already inside the guard band and in front
   // of the eye, or clipped so) to `out`.
-  void AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const;
+  void AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, ChunkOutput* out) const;
   // The same for corners already projected (all inside the guard band, in front of the eye).
-  void AddProjected(const Projected* c[3], std::uint32_t triangle, std::vector<Setup>* out) const;
+  void AddProjected(const Projected* c[3], std::uint32_t triangle, ChunkOutput* out) const;
   // Clips a triangle that crosses the near plane or leaves the guard band and adds its pieces.
-  void AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, std::vector<Setup>* out) const;
+  void AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, ChunkOutput* out) const;
   // Whether `s` covers the centre of pixel (x, y), by ScanBand's edge functions and tie rule.
   static bool Covers(const Setup& s, int x, int y);
   void ScanBand(int band);
@@ -86,16 +100,23 @@ class DomeRaster {
   float focal_ = 1.0f, metres_per_pixel_ = 1.0f, cx_ = 0.0f, cy_ = 0.0f;
   std::vector<Eigen::Vector3f> view_positions_;
   std::vector<Projected> projected_;
-  std::vector<std::vector<Setup>> chunk_setups_;  // per chunk of triangles
+  std::vector<ChunkOutput> chunks_;  // per chunk of triangles
   std::vector<std::uint32_t> band_start_, band_cursor_;  // per band of kBandRows rows: where its items start
   std::vector<const Setup*> band_items_;                  // the setups each band scans, in chunk order
+  std::vector<std::uint32_t> band_splat_start_;          // the same for the splats
+  std::vector<Splat> band_splats_;
   std::vector<std::uint32_t> triangle_;
   std::vector<float> nearness_;
   PixelBounds bounds_;
   static constexpr int kBandRows = 16;
   // Triangles whose box is at least this many pixels wide are scanned in exact row spans.
   static constexpr int kSpanMinWidth = 8;
-  bool box_scan_only_ = false;
+  // Triangles with at most this many pixel centres in their box become splats, when they are
+  // also at most kSplatMaxExtent (1/256 px) across, which keeps their edge functions in 32 bits
+  // (a huge triangle whose box the view's border cuts small is set up as usual).
+  static constexpr int kSplatMaxCentres = 4;
+  static constexpr std::int32_t kSplatMaxExtent = 16 * 256;
+  bool reference_scan_ = false;
 };
 
 }  // namespace excaview::scene

@@ -226,7 +226,7 @@ TEST(DomeRasterSpans, WideTrianglesCoverExactlyWhatTheBoxScanCovers) {
   view.horizontal_fov_deg = 80;
   const Eigen::Isometry3f view_from_mesh = Eigen::Isometry3f::Identity();
   DomeRaster spans, box;
-  box.set_box_scan_only(true);
+  box.set_reference_scan(true);
   spans.Draw(positions, indices, view, view_from_mesh);
   box.Draw(positions, indices, view, view_from_mesh);
   int drawn = 0;
@@ -239,6 +239,57 @@ TEST(DomeRasterSpans, WideTrianglesCoverExactlyWhatTheBoxScanCovers) {
   spans.Draw(positions, indices, view, view_from_mesh);
   box.Draw(positions, indices, view, view_from_mesh);
   EXPECT_EQ(spans.triangles(), box.triangles());
+}
+
+TEST(DomeRasterSplats, TinyTrianglesCoverAndWinWhatTheirScanWould) {
+  // Triangles with a few pixel centres in their box are tested at those centres and keep
+  // their nearness there, without a depth plane or a scan: the same pixels, the same depth
+  // winners as scanning them. A dense cloud of tiny overlapping triangles (a pixel or two
+  // across, some slivers, some with no centre inside), over a few large ones.
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> xy(-4.0f, 4.0f), z(3.0f, 12.0f), unit(-1.0f, 1.0f), size(0.002f, 0.06f);
+  std::vector<Eigen::Vector3f> positions;
+  std::vector<std::uint32_t> indices;
+  auto add = [&](const Eigen::Vector3f& a, const Eigen::Vector3f& b, const Eigen::Vector3f& c) {
+    for (const Eigen::Vector3f& p : {a, b, c}) {
+      positions.push_back(p);
+      indices.push_back(static_cast<std::uint32_t>(positions.size() - 1));
+    }
+  };
+  constexpr std::uint32_t kTiny = 60000;
+  for (std::uint32_t t = 0; t < kTiny; ++t) {
+    const Eigen::Vector3f c(xy(rng), xy(rng), z(rng));
+    const float s = size(rng) * c.z() / 6.0f;  // up to about 3 px across
+    add(c + s * Eigen::Vector3f(unit(rng), unit(rng), unit(rng)), c + s * Eigen::Vector3f(unit(rng), unit(rng), unit(rng)),
+        c + s * Eigen::Vector3f(unit(rng), unit(rng), unit(rng)));
+  }
+  for (int t = 0; t < 10; ++t) {
+    const Eigen::Vector3f c(xy(rng), xy(rng), 13.0f + z(rng));  // mostly behind the tiny ones
+    add(c + Eigen::Vector3f(unit(rng), unit(rng), 0.3f * unit(rng)) * 3.0f,
+        c + Eigen::Vector3f(unit(rng), unit(rng), 0.3f * unit(rng)) * 3.0f,
+        c + Eigen::Vector3f(unit(rng), unit(rng), 0.3f * unit(rng)) * 3.0f);
+  }
+  VirtualCamera view;
+  view.width = 320;
+  view.height = 200;
+  view.horizontal_fov_deg = 80;
+  const Eigen::Isometry3f view_from_mesh = Eigen::Isometry3f::Identity();
+  DomeRaster fast, reference;
+  reference.set_reference_scan(true);
+  for (Projection projection : {Projection::kPinhole, Projection::kOrthographic}) {
+    view.projection = projection;
+    view.metres_per_pixel = 0.03;
+    fast.Draw(positions, indices, view, view_from_mesh);
+    reference.Draw(positions, indices, view, view_from_mesh);
+    int drawn = 0, tiny = 0;
+    for (std::uint32_t t : reference.triangles()) {
+      drawn += t != DomeRaster::kNoTriangle;
+      tiny += t != DomeRaster::kNoTriangle && t < kTiny;
+    }
+    EXPECT_GT(tiny, view.width * view.height / 5);  // the tiny ones decide much of the view
+    EXPECT_GT(drawn, tiny);
+    EXPECT_EQ(fast.triangles(), reference.triangles());
+  }
 }
 
 }  // namespace
