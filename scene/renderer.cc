@@ -651,29 +651,34 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
   finish();
 }
 
-Eigen::Vector3f Renderer::ShadeMachineUpper(int link, unsigned prim, float u, float v, const Eigen::Vector3f& n_upper,
-                                            const Eigen::Vector3f& d, float footprint_m) const {
-  const TriangleMesh& mesh = machine_->links()[link].visual;
+Renderer::MachineTexel Renderer::PlaceMachineTexel(int link, unsigned prim, float u, float v, float footprint_m) const {
   const MachineSurface& surface = machine_surfaces_[link];
+  if (!surface.levels) return {};
+  const TriangleMesh& mesh = machine_->links()[link].visual;
+  // The coarsest level whose texels are not wider than the pixel's footprint, as for the
+  // dome: nothing gets blurrier than the view, and a far surface reads few texels.
+  const std::vector<cv::Mat>& levels = *surface.levels;
+  const cv::Mat& img = levels[FloorLog2(surface.texels_per_metre[prim] * footprint_m, static_cast<int>(levels.size()) - 1)];
+  const std::uint32_t* tri = &mesh.indices[3 * static_cast<size_t>(prim)];
+  const Eigen::Vector2f uv = (1.0f - u - v) * mesh.uvs[tri[0]] + u * mesh.uvs[tri[1]] + v * mesh.uvs[tri[2]];
+  // OpenGL's texture coordinates (Texture), repeating; texel centres at +8 in 1/16 texel.
+  const int U = RoundNonNegative((uv.x() - std::floor(uv.x())) * static_cast<float>(16 * img.cols));
+  const int V = RoundNonNegative((1.0f - (uv.y() - std::floor(uv.y()))) * static_cast<float>(16 * img.rows));
+  const int x = std::max(U - 8, 0), y = std::max(V - 8, 0);
+  int x0 = x >> 4, y0 = y >> 4, fx = x & 15, fy = y & 15;
+  if (x0 >= img.cols - 1) { x0 = img.cols - 2; fx = 16; }
+  if (y0 >= img.rows - 1) { y0 = img.rows - 2; fy = 16; }
+  return {img.ptr<std::uint32_t>(y0) + x0, static_cast<int>(img.step / 4), fx, fy};
+}
+
+Eigen::Vector3f Renderer::ShadeMachineTexel(int link, const MachineTexel& texel, const Eigen::Vector3f& n_upper,
+                                            const Eigen::Vector3f& d) const {
   Eigen::Vector3f albedo;
-  if (!surface.levels) {
-    albedo = mesh.AlbedoAt(prim, u, v);
+  if (texel.p == nullptr) {
+    albedo = machine_->links()[link].visual.base_color * 255.0f;
   } else {
-    // The coarsest level whose texels are not wider than the pixel's footprint, as for the
-    // dome: nothing gets blurrier than the view, and a far surface reads few texels.
-    const std::vector<cv::Mat>& levels = *surface.levels;
-    const cv::Mat& img = levels[FloorLog2(surface.texels_per_metre[prim] * footprint_m, static_cast<int>(levels.size()) - 1)];
-    const std::uint32_t* tri = &mesh.indices[3 * static_cast<size_t>(prim)];
-    const Eigen::Vector2f uv = (1.0f - u - v) * mesh.uvs[tri[0]] + u * mesh.uvs[tri[1]] + v * mesh.uvs[tri[2]];
-    // OpenGL's texture coordinates (Texture), repeating; texel centres at +8 in 1/16 texel.
-    const int U = RoundNonNegative((uv.x() - std::floor(uv.x())) * static_cast<float>(16 * img.cols));
-    const int V = RoundNonNegative((1.0f - (uv.y() - std::floor(uv.y()))) * static_cast<float>(16 * img.rows));
-    const int x = std::max(U - 8, 0), y = std::max(V - 8, 0);
-    int x0 = x >> 4, y0 = y >> 4, fx = x & 15, fy = y & 15;
-    if (x0 >= img.cols - 1) { x0 = img.cols - 2; fx = 16; }
-    if (y0 >= img.rows - 1) { y0 = img.rows - 2; fy = 16; }
     std::uint8_t rgb[3];
-    BilinearRgba(img.ptr<std::uint32_t>(y0) + x0, static_cast<int>(img.step / 4), fx, fy, rgb);
+    BilinearRgba(texel.p, texel.stride, texel.fx, texel.fy, rgb);
     albedo = {static_cast<float>(rgb[0]), static_cast<float>(rgb[1]), static_cast<float>(rgb[2])};
   }
   const Eigen::Vector3f n = n_upper.normalized();
@@ -942,7 +947,12 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
       }
       if (machine_raster != nullptr) {
         // The raster named the nearest machine triangle at the pixel's centre; the pixel's
-        // ray on that triangle gives what a traced ray would have hit.
+        // ray on that triangle gives what a traced ray would have hit. The texels of all 16
+        // are placed and fetched first: a view of the whole machine reads its texture all
+        // over, and the misses then overlap instead of stalling one pixel after the other.
+        int machine_link[16];
+        MachineTexel texel[16];
+        Eigen::Vector3f normal[16], dir[16];
         for (int i = 0; i < 16; ++i) {
           const int x = x0 + i % kTile, y = y0 + i / kTile;
           if (x >= view.width || y >= view.height) continue;
@@ -958,9 +968,18 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
                                             machine_first_triangle_.begin()) - 1;
           const std::uint32_t* corner = &machine_indices_[3 * static_cast<size_t>(tri)];
           const Eigen::Vector3f& p0 = frame.machine_positions[corner[0]];
-          const Eigen::Vector3f n = (frame.machine_positions[corner[1]] - p0).cross(frame.machine_positions[corner[2]] - p0);
-          machine[i] = ShadeMachineUpper(link, tri - machine_first_triangle_[link], bu, bv, n, d, rays.Footprint(t));
+          normal[i] = (frame.machine_positions[corner[1]] - p0).cross(frame.machine_positions[corner[2]] - p0);
+          dir[i] = d;
+          machine_link[i] = link;
+          texel[i] = PlaceMachineTexel(link, tri - machine_first_triangle_[link], bu, bv, rays.Footprint(t));
+          if (texel[i].p != nullptr) {
+            __builtin_prefetch(texel[i].p);
+            __builtin_prefetch(texel[i].p + texel[i].stride);
+          }
           has_machine[i] = true;
+        }
+        for (int i = 0; i < 16; ++i) {
+          if (has_machine[i]) machine[i] = ShadeMachineTexel(machine_link[i], texel[i], normal[i], dir[i]);
         }
       } else {
         packet.Fill(rays, x0, y0, tfar);
