@@ -231,38 +231,78 @@ inline int MipLevel(float f2) { return f2 < 4.0f ? 0 : (f2 < 16.0f || FrameState
 // Rounds a non-negative value to the nearest integer (ties up), without lround's call.
 inline int RoundNonNegative(float x) { return static_cast<int>(x + 0.5f); }
 
-// Seed 000 Eq. 5: `weight_a` (0..256) of the better camera `a`; black when no camera is left.
+// Seed 000 Eq. 5 in two steps: where the picks sample (PlaceBlend), then the blend
+// (SampleBlend), so that a row of texels can have all its camera pixels fetched before it
+// reads the first. `weight_a` (0..256) is the better camera a's; black when no camera is left.
 // A camera given at reduced size has no finer levels: its picks sample its first level.
-inline void BlendPicks(const Mips& mips, const std::vector<int>& base_level, Pick a, Pick b, int weight_a,
-                       std::uint8_t* out) {
-  if (a.camera < 0) {
+struct BlendTaps {
+  Taps a, b;
+  int weight_a;
+  int cameras;  // 0: black; 1: a alone; 2: a and b
+};
+inline BlendTaps PlaceBlend(const Mips& mips, const std::vector<int>& base_level, Pick a, Pick b, int weight_a) {
+  BlendTaps out;
+  out.weight_a = weight_a;
+  out.cameras = a.camera < 0 ? 0 : (b.camera >= 0 && weight_a < 256) ? 2 : 1;
+  if (out.cameras == 0) return out;
+  a.level = std::max(a.level, base_level[a.camera]);
+  out.a = BilinearTaps(mips[a.camera][a.level], a.u >> a.level, a.v >> a.level);
+  if (out.cameras == 2) {
+    b.level = std::max(b.level, base_level[b.camera]);
+    out.b = BilinearTaps(mips[b.camera][b.level], b.u >> b.level, b.v >> b.level);
+  }
+  return out;
+}
+inline void PrefetchBlend(const BlendTaps& t) {
+  if (t.cameras == 0) return;
+  __builtin_prefetch(t.a.p);
+  __builtin_prefetch(t.a.p + t.a.step);
+  if (t.cameras == 2) {
+    __builtin_prefetch(t.b.p);
+    __builtin_prefetch(t.b.p + t.b.step);
+  }
+}
+inline void SampleBlend(const BlendTaps& t, std::uint8_t* out) {
+  if (t.cameras == 0) {
     out[0] = out[1] = out[2] = 0;
     return;
   }
-  const bool both = b.camera >= 0 && weight_a < 256;
-  a.level = std::max(a.level, base_level[a.camera]);
-  if (both) b.level = std::max(b.level, base_level[b.camera]);
-  const Taps ta = BilinearTaps(mips[a.camera][a.level], a.u >> a.level, a.v >> a.level);
+  const bool both = t.cameras == 2;
 #if defined(__SSSE3__) && defined(__SSE4_1__)
-  __m128i sum = WeightedSample(ta, both ? weight_a : 256);
-  if (both) {
-    sum = _mm_add_epi32(sum, WeightedSample(BilinearTaps(mips[b.camera][b.level], b.u >> b.level, b.v >> b.level),
-                                            256 - weight_a));
-  }
+  __m128i sum = WeightedSample(t.a, both ? t.weight_a : 256);
+  if (both) sum = _mm_add_epi32(sum, WeightedSample(t.b, 256 - t.weight_a));
   StoreSum(sum, out);
 #else
-  auto sample = [](const Taps& t, int ch) {
-    return t.w00 * t.p[ch] + t.w10 * t.p[3 + ch] + t.w01 * t.p[t.step + ch] + t.w11 * t.p[t.step + 3 + ch];
+  auto sample = [](const Taps& s, int ch) {
+    return s.w00 * s.p[ch] + s.w10 * s.p[3 + ch] + s.w01 * s.p[s.step + ch] + s.w11 * s.p[s.step + 3 + ch];
   };
   if (!both) {
-    for (int ch = 0; ch < 3; ++ch) out[ch] = static_cast<std::uint8_t>((sample(ta, ch) + 128) >> 8);
+    for (int ch = 0; ch < 3; ++ch) out[ch] = static_cast<std::uint8_t>((sample(t.a, ch) + 128) >> 8);
     return;
   }
-  const Taps tb = BilinearTaps(mips[b.camera][b.level], b.u >> b.level, b.v >> b.level);
   for (int ch = 0; ch < 3; ++ch) {
-    out[ch] = static_cast<std::uint8_t>((sample(ta, ch) * weight_a + sample(tb, ch) * (256 - weight_a) + 32768) >> 16);
+    out[ch] = static_cast<std::uint8_t>((sample(t.a, ch) * t.weight_a + sample(t.b, ch) * (256 - t.weight_a) + 32768) >> 16);
   }
 #endif
+}
+inline void BlendPicks(const Mips& mips, const std::vector<int>& base_level, Pick a, Pick b, int weight_a,
+                       std::uint8_t* out) {
+  SampleBlend(PlaceBlend(mips, base_level, a, b, weight_a), out);
+}
+
+// The two cameras a texture record offers that `allowed` keeps: its candidates are sorted by
+// incidence, so the first two allowed are the two with the smallest angles. Returns how many.
+inline int SelectPicks(const DomeSampleRecord& record, CameraMask allowed, int to16, Pick picks[2]) {
+  int n = 0;
+  for (int k = 0; k < DomeSampleRecord::kMaxCandidates; ++k) {
+    const int cam = (record.cameras >> (4 * k)) & 0xF;
+    if (cam == DomeSampleRecord::kNoCamera) break;
+    if (!(allowed & (1u << cam))) continue;
+    picks[n] = {cam, record.uv[2 * k] << to16, record.uv[2 * k + 1] << to16, record.incidence[k],
+                (record.levels >> (2 * k)) & 3};
+    if (++n == 2) break;
+  }
+  return n;
 }
 
 // A texture's mip levels as 0xAABBGGRR texels: level 0 is `rgb` itself, each next one half as
@@ -1294,19 +1334,8 @@ void Renderer::ShadeRecord(const FrameState& frame, const CameraMask* tri_mask, 
     out[0] = out[1] = out[2] = 0;
     return;
   }
-  // The candidates are sorted by incidence, so the first two the mask allows are the two with
-  // the smallest angles.
-  const CameraMask allowed = tri_mask[record.triangle];
   Pick picks[2];
-  int n = 0;
-  for (int k = 0; k < DomeSampleRecord::kMaxCandidates; ++k) {
-    const int cam = (record.cameras >> (4 * k)) & 0xF;
-    if (cam == DomeSampleRecord::kNoCamera) break;
-    if (!(allowed & (1u << cam))) continue;
-    picks[n] = {cam, record.uv[2 * k] << to16, record.uv[2 * k + 1] << to16, record.incidence[k],
-                (record.levels >> (2 * k)) & 3};
-    if (++n == 2) break;
-  }
+  const int n = SelectPicks(record, tri_mask[record.triangle], to16, picks);
   BlendPicks(frame.mips, frame.base_level, picks[0], picks[1],
              n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
 }
@@ -1419,9 +1448,22 @@ void Renderer::FillTextureTile(const FrameState& frame, RenderMode mode, DomePar
     const int gy = std::min(y0 + ly, grid.size - 1);
     const DomeSampleRecord* row = grid.records.data() + static_cast<size_t>(gy) * grid.size;
     std::uint32_t* out = texels + ly * DomeTextureLayout::kTileStride;
+    // The row's camera pixels first, fetched, then the blends: a texel row crosses camera
+    // rows, and their misses then overlap instead of stalling one texel after the other.
+    BlendTaps taps[DomeTextureLayout::kTileStride];
+    for (int lx = 0; lx < DomeTextureLayout::kTileStride; ++lx) {
+      const DomeSampleRecord& record = row[std::min(x0 + lx, grid.size - 1)];
+      taps[lx].cameras = 0;
+      if (record.triangle == DomeSampleRecord::kNoHit) continue;
+      Pick picks[2];
+      const int n = SelectPicks(record, tri_mask[record.triangle], to16, picks);
+      taps[lx] = PlaceBlend(frame.mips, frame.base_level, picks[0], picks[1],
+                            n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256);
+      PrefetchBlend(taps[lx]);
+    }
     for (int lx = 0; lx < DomeTextureLayout::kTileStride; ++lx) {
       std::uint8_t rgb[3];
-      ShadeRecord(frame, tri_mask, row[std::min(x0 + lx, grid.size - 1)], to16, rgb);
+      SampleBlend(taps[lx], rgb);
       out[lx] = 0xFF000000u | rgb[0] | (static_cast<std::uint32_t>(rgb[1]) << 8) | (static_cast<std::uint32_t>(rgb[2]) << 16);
     }
   }
