@@ -321,9 +321,10 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
         }
         if (alpha <= 0.0f) continue;
         const size_t pixel = static_cast<size_t>(y) * width_ + x;
-        std::uint32_t packed = static_cast<std::uint32_t>(std::lround(std::min(1.0f, alpha) * 255.0f)) << 24;
+        // Rounded by adding a half and truncating (all values are >= 0): lround is a call.
+        std::uint32_t packed = static_cast<std::uint32_t>(std::min(1.0f, alpha) * 255.0f + 0.5f) << 24;
         for (int ch = 0; ch < 3; ++ch) {
-          packed |= static_cast<std::uint32_t>(std::clamp(std::lround(colour[ch]), 0L, 255L)) << (8 * ch);
+          packed |= static_cast<std::uint32_t>(std::clamp(colour[ch], 0.0f, 255.0f) + 0.5f) << (8 * ch);
         }
         if ((packed >> 24) == 0) continue;
         rgba_[pixel] = packed;
