@@ -262,6 +262,23 @@ inline void PrefetchBlend(const BlendTaps& t) {
     __builtin_prefetch(t.b.p + t.b.step);
   }
 }
+#if defined(__SSSE3__) && defined(__SSE4_1__)
+// The same as one 0xAABBGGRR texel, opaque.
+inline std::uint32_t SampleBlendTexel(const BlendTaps& t) {
+  if (t.cameras == 0) return 0xFF000000u;
+  __m128i sum = WeightedSample(t.a, t.cameras == 2 ? t.weight_a : 256);
+  if (t.cameras == 2) sum = _mm_add_epi32(sum, WeightedSample(t.b, 256 - t.weight_a));
+  const __m128i v = _mm_srli_epi32(_mm_add_epi32(sum, _mm_set1_epi32(128)), 8);
+  return 0xFF000000u | static_cast<std::uint32_t>(_mm_cvtsi128_si32(_mm_packus_epi16(_mm_packs_epi32(v, v), v)));
+}
+#else
+inline void SampleBlend(const BlendTaps& t, std::uint8_t* out);
+inline std::uint32_t SampleBlendTexel(const BlendTaps& t) {
+  std::uint8_t rgb[3];
+  SampleBlend(t, rgb);
+  return 0xFF000000u | rgb[0] | (static_cast<std::uint32_t>(rgb[1]) << 8) | (static_cast<std::uint32_t>(rgb[2]) << 16);
+}
+#endif
 inline void SampleBlend(const BlendTaps& t, std::uint8_t* out) {
   if (t.cameras == 0) {
     out[0] = out[1] = out[2] = 0;
@@ -293,13 +310,24 @@ inline void BlendPicks(const Mips& mips, const std::vector<int>& base_level, Pic
 // The two cameras a texture record offers that `allowed` keeps: its candidates are sorted by
 // incidence, so the first two allowed are the two with the smallest angles. Returns how many.
 inline int SelectPicks(const DomeSampleRecord& record, CameraMask allowed, int to16, Pick picks[2]) {
+  auto pick = [&](int k, int cam) {
+    return Pick{cam, record.uv[2 * k] << to16, record.uv[2 * k + 1] << to16, record.incidence[k],
+                (record.levels >> (2 * k)) & 3};
+  };
+  // Most points are hidden from none of the cameras that image them: then the first two
+  // candidates, without the loop's branches (kNoCamera's bit is never set).
+  const int c0 = record.cameras & 0xF, c1 = (record.cameras >> 4) & 0xF;
+  if (((allowed >> c0) & (allowed >> c1) & 1) != 0) {
+    picks[0] = pick(0, c0);
+    picks[1] = pick(1, c1);
+    return 2;
+  }
   int n = 0;
   for (int k = 0; k < DomeSampleRecord::kMaxCandidates; ++k) {
     const int cam = (record.cameras >> (4 * k)) & 0xF;
     if (cam == DomeSampleRecord::kNoCamera) break;
     if (!(allowed & (1u << cam))) continue;
-    picks[n] = {cam, record.uv[2 * k] << to16, record.uv[2 * k + 1] << to16, record.incidence[k],
-                (record.levels >> (2 * k)) & 3};
+    picks[n] = pick(k, cam);
     if (++n == 2) break;
   }
   return n;
@@ -1461,11 +1489,7 @@ void Renderer::FillTextureTile(const FrameState& frame, RenderMode mode, DomePar
                             n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256);
       PrefetchBlend(taps[lx]);
     }
-    for (int lx = 0; lx < DomeTextureLayout::kTileStride; ++lx) {
-      std::uint8_t rgb[3];
-      SampleBlend(taps[lx], rgb);
-      out[lx] = 0xFF000000u | rgb[0] | (static_cast<std::uint32_t>(rgb[1]) << 8) | (static_cast<std::uint32_t>(rgb[2]) << 16);
-    }
+    for (int lx = 0; lx < DomeTextureLayout::kTileStride; ++lx) out[lx] = SampleBlendTexel(taps[lx]);
   }
 }
 
