@@ -66,10 +66,11 @@ inline void StoreSum(__m128i sum, std::uint8_t* out) {
 }
 #endif
 
-// Bilinear sample of 0xAABBGGRR texels at p (top left) with 4-bit fractions fx, fy: RGB out.
-inline void BilinearRgba(const std::uint32_t* p, int stride, int fx, int fy, std::uint8_t* out) {
-  const int w00 = (16 - fx) * (16 - fy), w10 = fx * (16 - fy), w01 = (16 - fx) * fy, w11 = fx * fy;
 #if defined(__SSSE3__) && defined(__SSE4_1__)
+// Bilinear sample of 0xAABBGGRR texels at p (top left) with 4-bit fractions fx, fy, as one
+// such texel.
+inline std::uint32_t BilinearRgbaTexel(const std::uint32_t* p, int stride, int fx, int fy) {
+  const int w00 = (16 - fx) * (16 - fy), w10 = fx * (16 - fy), w01 = (16 - fx) * fy, w11 = fx * fy;
   // Texel pairs as 16-bit lanes; weights sum to 256, so every partial sum fits unsigned 16 bits.
   const __m128i r0 = _mm_cvtepu8_epi16(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p)));
   const __m128i r1 = _mm_cvtepu8_epi16(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p + stride)));
@@ -78,9 +79,17 @@ inline void BilinearRgba(const std::uint32_t* p, int stride, int fx, int fy, std
   __m128i sum = _mm_add_epi16(_mm_mullo_epi16(r0, k0), _mm_mullo_epi16(r1, k1));
   sum = _mm_add_epi16(sum, _mm_srli_si128(sum, 8));
   sum = _mm_srli_epi16(_mm_add_epi16(sum, _mm_set1_epi16(128)), 8);
-  const std::uint32_t packed = static_cast<std::uint32_t>(_mm_cvtsi128_si32(_mm_packus_epi16(sum, sum)));
+  return static_cast<std::uint32_t>(_mm_cvtsi128_si32(_mm_packus_epi16(sum, sum)));
+}
+#endif
+
+// The same as RGB bytes.
+inline void BilinearRgba(const std::uint32_t* p, int stride, int fx, int fy, std::uint8_t* out) {
+#if defined(__SSSE3__) && defined(__SSE4_1__)
+  const std::uint32_t packed = BilinearRgbaTexel(p, stride, fx, fy);
   out[0] = packed & 0xFF; out[1] = (packed >> 8) & 0xFF; out[2] = (packed >> 16) & 0xFF;
 #else
+  const int w00 = (16 - fx) * (16 - fy), w10 = fx * (16 - fy), w01 = (16 - fx) * fy, w11 = fx * fy;
   for (int ch = 0; ch < 3; ++ch) {
     auto c = [ch](std::uint32_t t) { return static_cast<int>((t >> (8 * ch)) & 0xFF); };
     out[ch] = static_cast<std::uint8_t>((c(p[0]) * w00 + c(p[1]) * w10 + c(p[stride]) * w01 + c(p[stride + 1]) * w11 + 128) >> 8);
@@ -212,6 +221,32 @@ inline TexturePlace PlaceInTexture(const DomeTextureLayout::Grid& g, int u, int 
   return {static_cast<int>((ty >> kShift) * static_cast<unsigned>(g.tiles) + (tx >> kShift)),
           static_cast<int>((ty & kMask) * DomeTextureLayout::kTileStride + (tx & kMask)), fx, fy};
 }
+
+#if defined(__SSSE3__) && defined(__SSE4_1__)
+// PlaceInTexture for four samples at once, the same integer steps: tile, offset and fractions
+// into the four entries at `out`.
+inline void PlaceInTexture4(const DomeTextureLayout::Grid& g, __m128i u, __m128i v, int* tile, int* offset, int* fx,
+                            int* fy) {
+  constexpr int kShift = DomeTextureLayout::kTileShift, kMask = DomeTextureLayout::kTileTexels - 1;
+  const __m128i zero = _mm_setzero_si128(), fifteen = _mm_set1_epi32(15), last = _mm_set1_epi32(g.size - 1);
+  const __m128i x = _mm_max_epi32(_mm_sub_epi32(u, _mm_set1_epi32(8)), zero);
+  const __m128i y = _mm_max_epi32(_mm_sub_epi32(v, _mm_set1_epi32(8)), zero);
+  __m128i tx = _mm_srli_epi32(x, 4), ty = _mm_srli_epi32(y, 4);
+  // At or past the last texel: the last texel, whole.
+  const __m128i end_x = _mm_cmpgt_epi32(tx, _mm_sub_epi32(last, _mm_set1_epi32(1)));
+  const __m128i end_y = _mm_cmpgt_epi32(ty, _mm_sub_epi32(last, _mm_set1_epi32(1)));
+  tx = _mm_min_epi32(tx, last);
+  ty = _mm_min_epi32(ty, last);
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(fx), _mm_andnot_si128(end_x, _mm_and_si128(x, fifteen)));
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(fy), _mm_andnot_si128(end_y, _mm_and_si128(y, fifteen)));
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(tile),
+                   _mm_add_epi32(_mm_mullo_epi32(_mm_srli_epi32(ty, kShift), _mm_set1_epi32(g.tiles)), _mm_srli_epi32(tx, kShift)));
+  const __m128i mask = _mm_set1_epi32(kMask);
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(offset),
+                   _mm_add_epi32(_mm_mullo_epi32(_mm_and_si128(ty, mask), _mm_set1_epi32(DomeTextureLayout::kTileStride)),
+                                 _mm_and_si128(tx, mask)));
+}
+#endif
 
 // A camera chosen for a dome point: its pixel in 1/16 px and its incidence in ViewCache units.
 struct Pick {
@@ -944,7 +979,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
       machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
     }
     if (texture != nullptr) {
-      TextureDomeTile(rays, x0, y0, machine_tile, &tex);
+      TextureDomeTile(rays, x0, y0, machine_tile || !smooth_texture_blocks_, &tex);
       std::copy(tex.t, tex.t + 16, dome.t);
     } else if (raster != nullptr) {
       RasterDomeTile(*raster, rays, x0, y0, &dome);
@@ -1113,7 +1148,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
       for (int by = block_rows.begin(); by != block_rows.end(); ++by) {
         for (int bx = 0; bx < blocks_x; ++bx) {
           const int x0 = bx * B, y0 = by * B;
-          if (x0 + B <= view.width && y0 + B <= view.height && !covered(x0, y0) &&
+          if (smooth_texture_blocks_ && x0 + B <= view.width && y0 + B <= view.height && !covered(x0, y0) &&
               ShadeSmoothTextureBlock(frame, options.mode, *texture, rays, x0, y0, rgb))
             continue;
           for (int y = y0; y < std::min(y0 + B, view.height); y += kTile)
@@ -1219,24 +1254,33 @@ bool Renderer::ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode,
     };
     // At `level`, 1/16 texel, texel centres at +8 (as TextureDomeTile).
     auto fixed = [&](__m128 x) { return _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(_mm_max_ps(x, zero), scale), half)); };
-    alignas(16) int us[B], vs[B];
+    alignas(16) int tiles[B], offsets[B], fxs[B], fys[B];
     for (int half_row = 0; half_row < 2; ++half_row) {
       const __m128 wx = half_row ? wx_hi : wx_lo;
       const __m128 k = _mm_div_ps(_mm_set1_ps(1.0f), lerp(cq, wx));
       __m128 u, v;
       coords(_mm_mul_ps(lerp(cu, wx), k), _mm_mul_ps(lerp(cv, wx), k), &u, &v);
-      _mm_store_si128(reinterpret_cast<__m128i*>(us + 4 * half_row), fixed(u));
-      _mm_store_si128(reinterpret_cast<__m128i*>(vs + 4 * half_row), fixed(v));
+      const int j = 4 * half_row;
+      PlaceInTexture4(g, fixed(u), fixed(v), tiles + j, offsets + j, fxs + j, fys + j);
     }
-    std::uint8_t* out = rgb->ptr<std::uint8_t>(y0 + row) + 3 * x0;
-    for (int j = 0; j < B; ++j, out += 3) {
-      const TexturePlace p = PlaceInTexture(g, us[j], vs[j]);
-      if (p.tile != current) {
-        current = p.tile;
-        texels = texture.Tile(part, level, p.tile, [&](std::uint32_t* t) { FillTextureTile(frame, mode, part, level, p.tile, t); });
+    alignas(16) std::uint32_t px[B];
+    for (int j = 0; j < B; ++j) {
+      if (tiles[j] != current) {
+        current = tiles[j];
+        texels = texture.Tile(part, level, current, [&](std::uint32_t* t) { FillTextureTile(frame, mode, part, level, current, t); });
       }
-      BilinearRgba(texels + p.offset, DomeTextureLayout::kTileStride, p.fx, p.fy, out);
+      px[j] = BilinearRgbaTexel(texels + offsets[j], DomeTextureLayout::kTileStride, fxs[j], fys[j]);
     }
+    // The row's eight texels as 24 bytes of RGB (the block lies inside the view).
+    static_assert(B == 8);
+    const __m128i to_rgb = _mm_setr_epi8(0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, -1, -1, -1, -1);
+    alignas(16) std::uint8_t bytes[32];
+    _mm_store_si128(reinterpret_cast<__m128i*>(bytes), _mm_shuffle_epi8(_mm_load_si128(reinterpret_cast<const __m128i*>(px)), to_rgb));
+    _mm_store_si128(reinterpret_cast<__m128i*>(bytes + 16),
+                    _mm_shuffle_epi8(_mm_load_si128(reinterpret_cast<const __m128i*>(px + 4)), to_rgb));
+    std::uint8_t* out = rgb->ptr<std::uint8_t>(y0 + row) + 3 * x0;
+    std::memcpy(out, bytes, 12);
+    std::memcpy(out + 12, bytes + 16, 12);
   }
   return true;
 #else

@@ -175,6 +175,10 @@ class Renderer {
   RTCScene dome_scene() const { return dome_scene_.get(); }
   // Null unless built with RendererOptions::dome_texture.
   const DomeTextureLayout* dome_texture() const { return texture_.get(); }
+  // Through the texture, blocks of 8 x 8 pixels that see one smooth piece of the dome take
+  // their texture coordinates from their corners; off, every pixel goes the 4 x 4 tile way:
+  // the reference the blocks must match (tests). Set before rendering, not during.
+  void set_smooth_texture_blocks(bool on) { smooth_texture_blocks_ = on; }
 
  private:
   Renderer() = default;
@@ -289,6 +293,7 @@ class Renderer {
   // first of its vertices and of its triangles (one more entry at the end: the totals).
   std::vector<std::uint32_t> machine_indices_;
   std::vector<std::uint32_t> machine_first_vertex_, machine_first_triangle_;
+  bool smooth_texture_blocks_ = true;
 };
 
 // Seed 000 Eq. 6: weight of the camera with the smaller incidence angle, given the difference

@@ -182,6 +182,43 @@ TEST_F(FidelityTest, MachineIsDrawnWhereTheTruthSeesIt) {
 // The dome texture is a resampling of what the cameras show: views through it look like
 // views straight from the cameras (a little softer), in every mode and arm style, and renders
 // that blend the same frame's tiles concurrently get what one render alone gets.
+TEST_F(FidelityTest, SmoothTextureBlocksRenderWhatTheTilesRender) {
+  // Blocks of 8 x 8 pixels interpolate their texture coordinates from their corners and
+  // place and sample four pixels at a time; the 4 x 4 tiles evaluate the dome per pixel. The
+  // interpolation is held to 0.02 texels at its check points, so the two differ by a level or
+  // two at a tenth of a percent of the pixels (more at sharp edges), not more: a wrong texel,
+  // fraction or tile would show all over. The tiles then evaluate every pixel exactly.
+  auto textured = MakeTexturedRenderer();
+  ASSERT_NE(textured, nullptr);
+  const scene::JointAngles angles = DiggingCycle::At(7.5);
+  auto images = sim_->RenderCameras(angles);
+  ASSERT_TRUE(images.ok());
+  auto frame = textured->PrepareFrame(angles, *images);
+  ASSERT_TRUE(frame.ok());
+  for (const char* preset : {"rear", "birdseye", "front-high"}) {
+    auto view = scene::ViewPreset(preset, 400, 240, 0.05);
+    ASSERT_TRUE(view.ok());
+    scene::RenderOptions options;
+    options.dome = scene::DomeSampling::kTexture;
+    cv::Mat blocks, tiles, diff;
+    textured->set_smooth_texture_blocks(true);
+    textured->Render(**frame, *view, options, &blocks);
+    textured->set_smooth_texture_blocks(false);
+    textured->Render(**frame, *view, options, &tiles);
+    textured->set_smooth_texture_blocks(true);
+    cv::absdiff(blocks, tiles, diff);
+    diff = diff.reshape(1);
+    double worst = 0;
+    cv::minMaxLoc(diff, nullptr, &worst);
+    const double mean = cv::mean(diff)[0];
+    const double over_two = static_cast<double>(cv::countNonZero(diff > 2)) / static_cast<double>(diff.total());
+    std::printf("%s: blocks vs tiles mean difference %.3f levels, %.4f %% over 2, worst %.0f\n", preset, mean,
+                100 * over_two, worst);
+    EXPECT_LT(mean, 0.05) << preset;      // 0.010 - 0.016 measured
+    EXPECT_LT(over_two, 0.003) << preset;  // 0.06 - 0.11 %
+  }
+}
+
 TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
   auto textured = MakeTexturedRenderer();
   ASSERT_NE(textured, nullptr);
