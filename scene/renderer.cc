@@ -30,7 +30,7 @@ struct Taps {
   size_t step;
   int w00, w10, w01, w11;
 };
-inline Taps BilinearTaps(const cv::Mat& img, int U, int V) {
+inline Taps BilinearTaps(const FrameState::MipPlane& img, int U, int V) {
   const int x = std::max(U - 8, 0), y = std::max(V - 8, 0);
   int x0 = x >> 4, y0 = y >> 4, fx = x & 15, fy = y & 15;
   if (x0 >= img.cols - 1) { x0 = img.cols - 2; fx = 16; }
@@ -256,7 +256,7 @@ struct Pick {
   int level = 0;
 };
 
-using Mips = std::vector<std::array<cv::Mat, FrameState::kMipLevels>>;
+using Planes = std::vector<std::array<FrameState::MipPlane, FrameState::kMipLevels>>;
 
 // Mip level for a footprint of `f` level-0 pixels per output pixel: the coarsest whose
 // pixels are not larger than the footprint, so nothing gets blurrier than the view itself.
@@ -275,16 +275,16 @@ struct BlendTaps {
   int weight_a;
   int cameras;  // 0: black; 1: a alone; 2: a and b
 };
-inline BlendTaps PlaceBlend(const Mips& mips, const std::vector<int>& base_level, Pick a, Pick b, int weight_a) {
+inline BlendTaps PlaceBlend(const Planes& planes, Pick a, Pick b, int weight_a) {
   BlendTaps out;
   out.weight_a = weight_a;
   out.cameras = a.camera < 0 ? 0 : (b.camera >= 0 && weight_a < 256) ? 2 : 1;
   if (out.cameras == 0) return out;
-  a.level = std::max(a.level, base_level[a.camera]);
-  out.a = BilinearTaps(mips[a.camera][a.level], a.u >> a.level, a.v >> a.level);
+  const FrameState::MipPlane& pa = planes[a.camera][a.level];
+  out.a = BilinearTaps(pa, a.u >> pa.level, a.v >> pa.level);
   if (out.cameras == 2) {
-    b.level = std::max(b.level, base_level[b.camera]);
-    out.b = BilinearTaps(mips[b.camera][b.level], b.u >> b.level, b.v >> b.level);
+    const FrameState::MipPlane& pb = planes[b.camera][b.level];
+    out.b = BilinearTaps(pb, b.u >> pb.level, b.v >> pb.level);
   }
   return out;
 }
@@ -337,9 +337,8 @@ inline void SampleBlend(const BlendTaps& t, std::uint8_t* out) {
   }
 #endif
 }
-inline void BlendPicks(const Mips& mips, const std::vector<int>& base_level, Pick a, Pick b, int weight_a,
-                       std::uint8_t* out) {
-  SampleBlend(PlaceBlend(mips, base_level, a, b, weight_a), out);
+inline void BlendPicks(const Planes& planes, Pick a, Pick b, int weight_a, std::uint8_t* out) {
+  SampleBlend(PlaceBlend(planes, a, b, weight_a), out);
 }
 
 // The two cameras a texture record offers that `allowed` keeps: its candidates are sorted by
@@ -656,6 +655,14 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const J
       cv::resize(finer, frame->mips[c][l], cv::Size((finer.cols + 1) / 2, (finer.rows + 1) / 2), 0, 0, cv::INTER_AREA);
     }
   });
+  frame->planes.resize(frame->images.size());
+  for (size_t c = 0; c < frame->images.size(); ++c) {
+    for (int l = 0; l < FrameState::kMipLevels; ++l) {
+      const int level = std::max(l, frame->base_level[c]);
+      const cv::Mat& m = frame->mips[c][level];
+      frame->planes[c][l] = {m.data, m.step, m.cols, m.rows, level};
+    }
+  }
   if (texture_) {
     for (auto& t : frame->texture) t = std::make_unique<DomeTextureFrame>(*texture_, texel_pool_);
     frame->machine_positions.resize(machine_first_vertex_.back());
@@ -1019,7 +1026,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
                         p.incidence, p.level};
         }
       }
-      BlendPicks(frame.mips, frame.base_level, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
+      BlendPicks(frame.planes, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
     };
     // The depth mesh where it is drawn, over the dome where it does not cover the pixel.
     auto shade_background = [&](int i, std::uint8_t* out) {
@@ -1408,8 +1415,7 @@ void Renderer::ShadeRecord(const FrameState& frame, const CameraMask* tri_mask, 
   }
   Pick picks[2];
   const int n = SelectPicks(record, tri_mask[record.triangle], to16, picks);
-  BlendPicks(frame.mips, frame.base_level, picks[0], picks[1],
-             n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
+  BlendPicks(frame.planes, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
 }
 
 namespace {
@@ -1529,8 +1535,7 @@ void Renderer::FillTextureTile(const FrameState& frame, RenderMode mode, DomePar
       if (record.triangle == DomeSampleRecord::kNoHit) continue;
       Pick picks[2];
       const int n = SelectPicks(record, tri_mask[record.triangle], to16, picks);
-      taps[lx] = PlaceBlend(frame.mips, frame.base_level, picks[0], picks[1],
-                            n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256);
+      taps[lx] = PlaceBlend(frame.planes, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256);
       PrefetchBlend(taps[lx]);
     }
     for (int lx = 0; lx < DomeTextureLayout::kTileStride; ++lx) out[lx] = SampleBlendTexel(taps[lx]);

@@ -119,6 +119,15 @@ struct FrameState {
   // Per camera: the level its image was given at (0: the calibrated size; l: 1/2^l of it).
   // Finer levels are empty and views sample this one there.
   std::vector<int> base_level;
+  // The same as the samplers read it, per camera and wanted level: the level sampled (the
+  // wanted one, or the base level where that is finer) and its pixels, one load away instead
+  // of through cv::Mat's fields for every sample.
+  struct MipPlane {
+    const std::uint8_t* data = nullptr;
+    size_t step = 0;
+    int cols = 0, rows = 0, level = 0;
+  };
+  std::vector<std::array<MipPlane, kMipLevels>> planes;
   OcclusionStats occlusion;
   // The RGB-D depth mesh to draw with this frame (null: none), and where it lies in the upper
   // frame at this frame's swing (a mesh kept from an earlier frame has turned with the swing).
