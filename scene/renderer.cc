@@ -59,11 +59,6 @@ inline __m128i WeightedSample(const Taps& t, int scale) {
   return _mm_add_epi32(_mm_madd_epi16(TexelPair(t.p), pair(t.w00, t.w10)),
                        _mm_madd_epi16(TexelPair(t.p + t.step), pair(t.w01, t.w11)));
 }
-inline void StoreSum(__m128i sum, std::uint8_t* out) {
-  const __m128i v = _mm_srli_epi32(_mm_add_epi32(sum, _mm_set1_epi32(128)), 8);
-  const std::uint32_t packed = static_cast<std::uint32_t>(_mm_cvtsi128_si32(_mm_packus_epi16(_mm_packs_epi32(v, v), v)));
-  out[0] = packed & 0xFF; out[1] = (packed >> 8) & 0xFF; out[2] = (packed >> 16) & 0xFF;
-}
 #endif
 
 #if defined(__SSSE3__) && defined(__SSE4_1__)
@@ -321,9 +316,9 @@ inline void SampleBlend(const BlendTaps& t, std::uint8_t* out) {
   }
   const bool both = t.cameras == 2;
 #if defined(__SSSE3__) && defined(__SSE4_1__)
-  __m128i sum = WeightedSample(t.a, both ? t.weight_a : 256);
-  if (both) sum = _mm_add_epi32(sum, WeightedSample(t.b, 256 - t.weight_a));
-  StoreSum(sum, out);
+  (void)both;
+  const std::uint32_t texel = SampleBlendTexel(t);
+  out[0] = texel & 0xFF; out[1] = (texel >> 8) & 0xFF; out[2] = (texel >> 16) & 0xFF;
 #else
   auto sample = [](const Taps& s, int ch) {
     return s.w00 * s.p[ch] + s.w10 * s.p[3 + ch] + s.w01 * s.p[s.step + ch] + s.w11 * s.p[s.step + 3 + ch];

@@ -185,8 +185,9 @@ class Renderer {
   // Null unless built with RendererOptions::dome_texture.
   const DomeTextureLayout* dome_texture() const { return texture_.get(); }
   // Through the texture, blocks of 8 x 8 pixels that see one smooth piece of the dome take
-  // their texture coordinates from their corners; off, every pixel goes the 4 x 4 tile way:
-  // the reference the blocks must match (tests). Set before rendering, not during.
+  // their texture coordinates from their corners (and 4 x 4 tiles from theirs); off, every
+  // pixel's coordinates are evaluated exactly: the reference the blocks must match (tests).
+  // Set before rendering, not during.
   void set_smooth_texture_blocks(bool on) { smooth_texture_blocks_ = on; }
 
  private:
