@@ -182,6 +182,15 @@ TEST_F(FidelityTest, MachineIsDrawnWhereTheTruthSeesIt) {
 // The dome texture is a resampling of what the cameras show: views through it look like
 // views straight from the cameras (a little softer), in every mode and arm style, and renders
 // that blend the same frame's tiles concurrently get what one render alone gets.
+// The simulated cameras at time t of the digging cycle, prepared by `renderer`.
+absl::StatusOr<std::shared_ptr<const scene::FrameState>> PrepareAt(const Simulator& sim, const scene::Renderer& renderer,
+                                                                   double t) {
+  const scene::JointAngles angles = DiggingCycle::At(t);
+  auto images = sim.RenderCameras(angles);
+  if (!images.ok()) return images.status();
+  return renderer.PrepareFrame(angles, *images);
+}
+
 TEST_F(FidelityTest, SmoothTextureBlocksRenderWhatTheTilesRender) {
   // Blocks of 8 x 8 pixels interpolate their texture coordinates from their corners and
   // place and sample four pixels at a time; the 4 x 4 tiles evaluate the dome per pixel. The
@@ -190,11 +199,8 @@ TEST_F(FidelityTest, SmoothTextureBlocksRenderWhatTheTilesRender) {
   // fraction or tile would show all over. The tiles then evaluate every pixel exactly.
   auto textured = MakeTexturedRenderer();
   ASSERT_NE(textured, nullptr);
-  const scene::JointAngles angles = DiggingCycle::At(7.5);
-  auto images = sim_->RenderCameras(angles);
-  ASSERT_TRUE(images.ok());
-  auto frame = textured->PrepareFrame(angles, *images);
-  ASSERT_TRUE(frame.ok());
+  auto frame = PrepareAt(*sim_, *textured, 7.5);
+  ASSERT_TRUE(frame.ok()) << frame.status();
   for (const char* preset : {"rear", "birdseye", "front-high"}) {
     auto view = scene::ViewPreset(preset, 400, 240, 0.05);
     ASSERT_TRUE(view.ok());
@@ -222,11 +228,8 @@ TEST_F(FidelityTest, SmoothTextureBlocksRenderWhatTheTilesRender) {
 TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
   auto textured = MakeTexturedRenderer();
   ASSERT_NE(textured, nullptr);
-  const scene::JointAngles angles = DiggingCycle::At(7.5);
-  auto images = sim_->RenderCameras(angles);
-  ASSERT_TRUE(images.ok());
-  auto frame = textured->PrepareFrame(angles, *images);
-  ASSERT_TRUE(frame.ok());
+  auto frame = PrepareAt(*sim_, *textured, 7.5);
+  ASSERT_TRUE(frame.ok()) << frame.status();
   const char* presets[] = {"rear", "birdseye", "front-high", "operator"};
   for (const char* preset : presets) {
     auto view = scene::ViewPreset(preset, 400, 240, 0.05);
@@ -301,8 +304,8 @@ TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
 
   // Four renders at once on a fresh frame, each view twice (the second reads what the others
   // blended), against one render at a time on another fresh frame.
-  auto concurrent = textured->PrepareFrame(angles, *images);
-  auto alone = textured->PrepareFrame(angles, *images);
+  auto concurrent = PrepareAt(*sim_, *textured, 7.5);
+  auto alone = PrepareAt(*sim_, *textured, 7.5);
   ASSERT_TRUE(concurrent.ok() && alone.ok());
   scene::RenderOptions options;
   options.dome = scene::DomeSampling::kTexture;
