@@ -314,12 +314,11 @@ inline void SampleBlend(const BlendTaps& t, std::uint8_t* out) {
     out[0] = out[1] = out[2] = 0;
     return;
   }
-  const bool both = t.cameras == 2;
 #if defined(__SSSE3__) && defined(__SSE4_1__)
-  (void)both;
   const std::uint32_t texel = SampleBlendTexel(t);
   out[0] = texel & 0xFF; out[1] = (texel >> 8) & 0xFF; out[2] = (texel >> 16) & 0xFF;
 #else
+  const bool both = t.cameras == 2;
   auto sample = [](const Taps& s, int ch) {
     return s.w00 * s.p[ch] + s.w10 * s.p[3 + ch] + s.w01 * s.p[s.step + ch] + s.w11 * s.p[s.step + 3 + ch];
   };

@@ -193,6 +193,16 @@ TEST_F(DomeRasterTest, ARedrawClearsWhatTheLastDrawLeft) {
 namespace excaview::scene {
 namespace {
 
+// The view the fast paths and the reference scan are compared in: 320 x 200 px, 80 degrees
+// across, looking along +z of the meshes' frame.
+VirtualCamera ComparisonView() {
+  VirtualCamera view;
+  view.width = 320;
+  view.height = 200;
+  view.horizontal_fov_deg = 80;
+  return view;
+}
+
 TEST(DomeRasterSpans, WideTrianglesCoverExactlyWhatTheBoxScanCovers) {
   // Wide triangles are scanned in row spans cut by their edge functions; the spans must give
   // the pixels, ties and depth winners of the per-pixel edge tests bit for bit. Random
@@ -220,10 +230,7 @@ TEST(DomeRasterSpans, WideTrianglesCoverExactlyWhatTheBoxScanCovers) {
   for (std::uint32_t k = 0; k < 40; ++k) {
     indices.insert(indices.end(), {hub, hub + 1 + k, hub + 2 + k});
   }
-  VirtualCamera view;
-  view.width = 320;
-  view.height = 200;
-  view.horizontal_fov_deg = 80;
+  VirtualCamera view = ComparisonView();
   const Eigen::Isometry3f view_from_mesh = Eigen::Isometry3f::Identity();
   DomeRaster spans, box;
   box.set_reference_scan(true);
@@ -269,10 +276,7 @@ TEST(DomeRasterSplats, TinyTrianglesCoverAndWinWhatTheirScanWould) {
         c + Eigen::Vector3f(unit(rng), unit(rng), 0.3f * unit(rng)) * 3.0f,
         c + Eigen::Vector3f(unit(rng), unit(rng), 0.3f * unit(rng)) * 3.0f);
   }
-  VirtualCamera view;
-  view.width = 320;
-  view.height = 200;
-  view.horizontal_fov_deg = 80;
+  VirtualCamera view = ComparisonView();
   const Eigen::Isometry3f view_from_mesh = Eigen::Isometry3f::Identity();
   DomeRaster fast, reference;
   reference.set_reference_scan(true);
