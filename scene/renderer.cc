@@ -1,6 +1,7 @@
 #include "scene/renderer.h"
 
 #include <algorithm>
+#include <array>
 #include <cstring>
 #include <tuple>
 
@@ -62,15 +63,40 @@ inline __m128i WeightedSample(const Taps& t, int scale) {
 #endif
 
 #if defined(__SSSE3__) && defined(__SSE4_1__)
-// Bilinear sample of 0xAABBGGRR texels at p (top left) with 4-bit fractions fx, fy, as one
-// such texel.
+// The bilinear weights of every pair of fractions (0 - 16 sixteenths: 16 takes the right or
+// bottom texel whole), as the 16-bit lanes the sample multiplies by: top texels w00 x4, w10
+// x4; bottom texels w01 x4, w11 x4. Loading them (9 kB, stays in L1) is cheaper than
+// assembling the lanes from the fractions per sample.
+struct alignas(16) BilinearKernel {
+  std::int16_t top[8], bottom[8];
+};
+constexpr int kKernelSide = 17;
+constexpr std::array<BilinearKernel, kKernelSide * kKernelSide> MakeBilinearKernels() {
+  std::array<BilinearKernel, kKernelSide * kKernelSide> table{};
+  for (int fy = 0; fy < kKernelSide; ++fy) {
+    for (int fx = 0; fx < kKernelSide; ++fx) {
+      BilinearKernel& k = table[static_cast<size_t>(fy * kKernelSide + fx)];
+      for (int i = 0; i < 4; ++i) {
+        k.top[i] = static_cast<std::int16_t>((16 - fx) * (16 - fy));
+        k.top[i + 4] = static_cast<std::int16_t>(fx * (16 - fy));
+        k.bottom[i] = static_cast<std::int16_t>((16 - fx) * fy);
+        k.bottom[i + 4] = static_cast<std::int16_t>(fx * fy);
+      }
+    }
+  }
+  return table;
+}
+constexpr std::array<BilinearKernel, kKernelSide * kKernelSide> kBilinearKernels = MakeBilinearKernels();
+
+// Bilinear sample of 0xAABBGGRR texels at p (top left) with fractions fx, fy in 1/16 (0 - 16),
+// as one such texel.
 inline std::uint32_t BilinearRgbaTexel(const std::uint32_t* p, int stride, int fx, int fy) {
-  const int w00 = (16 - fx) * (16 - fy), w10 = fx * (16 - fy), w01 = (16 - fx) * fy, w11 = fx * fy;
+  const BilinearKernel& kernel = kBilinearKernels[static_cast<size_t>(fy * kKernelSide + fx)];
   // Texel pairs as 16-bit lanes; weights sum to 256, so every partial sum fits unsigned 16 bits.
   const __m128i r0 = _mm_cvtepu8_epi16(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p)));
   const __m128i r1 = _mm_cvtepu8_epi16(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p + stride)));
-  const __m128i k0 = _mm_setr_epi16(w00, w00, w00, w00, w10, w10, w10, w10);
-  const __m128i k1 = _mm_setr_epi16(w01, w01, w01, w01, w11, w11, w11, w11);
+  const __m128i k0 = _mm_load_si128(reinterpret_cast<const __m128i*>(kernel.top));
+  const __m128i k1 = _mm_load_si128(reinterpret_cast<const __m128i*>(kernel.bottom));
   __m128i sum = _mm_add_epi16(_mm_mullo_epi16(r0, k0), _mm_mullo_epi16(r1, k1));
   sum = _mm_add_epi16(sum, _mm_srli_si128(sum, 8));
   sum = _mm_srli_epi16(_mm_add_epi16(sum, _mm_set1_epi16(128)), 8);
@@ -1245,32 +1271,47 @@ bool Renderer::ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode,
   const __m128 wx_lo = _mm_setr_ps(0.0f, 1.0f / e, 2.0f / e, 3.0f / e);
   const __m128 wx_hi = _mm_setr_ps(4.0f / e, 5.0f / e, 6.0f / e, 1.0f);
   const __m128 zero = _mm_setzero_ps(), half = _mm_set1_ps(0.5f);
-  int current = -1;
-  const std::uint32_t* texels = nullptr;
+  // Every sample of the block is placed first, its texels are prefetched, and only then
+  // sampled: the texel loads are what the block waits on (texture tiles are far larger
+  // than the caches closest to the core), and this way their latencies overlap.
+  alignas(16) int tiles[B * B], offsets[B * B], fxs[B * B], fys[B * B];
+  // At `level`, 1/16 texel, texel centres at +8 (as TextureDomeTile).
+  auto fixed = [&](__m128 x) { return _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(_mm_max_ps(x, zero), scale), half)); };
   for (int row = 0; row < B; ++row) {
     const float wy = static_cast<float>(row) / e;
     auto lerp = [&](const float* q, __m128 wx) {
       const float left = q[0] + (q[2] - q[0]) * wy, right = q[1] + (q[3] - q[1]) * wy;
       return _mm_add_ps(_mm_set1_ps(left), _mm_mul_ps(_mm_set1_ps(right - left), wx));
     };
-    // At `level`, 1/16 texel, texel centres at +8 (as TextureDomeTile).
-    auto fixed = [&](__m128 x) { return _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(_mm_max_ps(x, zero), scale), half)); };
-    alignas(16) int tiles[B], offsets[B], fxs[B], fys[B];
     for (int half_row = 0; half_row < 2; ++half_row) {
       const __m128 wx = half_row ? wx_hi : wx_lo;
       const __m128 k = _mm_div_ps(_mm_set1_ps(1.0f), lerp(cq, wx));
       __m128 u, v;
       coords(_mm_mul_ps(lerp(cu, wx), k), _mm_mul_ps(lerp(cv, wx), k), &u, &v);
-      const int j = 4 * half_row;
+      const int j = row * B + 4 * half_row;
       PlaceInTexture4(g, fixed(u), fixed(v), tiles + j, offsets + j, fxs + j, fys + j);
     }
-    alignas(16) std::uint32_t px[B];
-    for (int j = 0; j < B; ++j) {
+  }
+  // Tiles as pointers (blending those not yet blended), and the prefetches.
+  const std::uint32_t* texels[B * B];
+  {
+    int current = -1;
+    const std::uint32_t* t = nullptr;
+    for (int j = 0; j < B * B; ++j) {
       if (tiles[j] != current) {
         current = tiles[j];
-        texels = texture.Tile(part, level, current, [&](std::uint32_t* t) { FillTextureTile(frame, mode, part, level, current, t); });
+        t = texture.Tile(part, level, current, [&](std::uint32_t* out) { FillTextureTile(frame, mode, part, level, current, out); });
       }
-      px[j] = BilinearRgbaTexel(texels + offsets[j], DomeTextureLayout::kTileStride, fxs[j], fys[j]);
+      texels[j] = t + offsets[j];
+      __builtin_prefetch(texels[j]);
+      __builtin_prefetch(texels[j] + DomeTextureLayout::kTileStride);
+    }
+  }
+  for (int row = 0; row < B; ++row) {
+    alignas(16) std::uint32_t px[B];
+    for (int i = 0; i < B; ++i) {
+      const int j = row * B + i;
+      px[i] = BilinearRgbaTexel(texels[j], DomeTextureLayout::kTileStride, fxs[j], fys[j]);
     }
     // The row's eight texels as 24 bytes of RGB (the block lies inside the view).
     static_assert(B == 8);
