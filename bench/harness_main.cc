@@ -247,7 +247,11 @@ struct ViewerResult {
   std::uint64_t states_skipped = 0;
   std::uint64_t stale_frames = 0;
   std::uint64_t wrong_size = 0;
-  std::vector<double> latency_ms;  // capture -> received
+  std::vector<double> latency_ms;  // capture -> received, every frame
+  // capture -> received for the first frame that shows each capture: how long a sensor
+  // state takes to reach the operator. Every frame's age also counts the time a state stays
+  // the newest, up to a sensor period (67 ms at 15 Hz), however fast the daemon renders.
+  std::vector<double> first_latency_ms;
   double render_ms_sum = 0.0, encode_ms_sum = 0.0;
   std::string error;               // how the stream ended, if not by us
 };
@@ -287,6 +291,9 @@ void RunViewer(const std::string& server, const LoadOptions& o, int index, int v
         out->states_skipped += frame.sensor_state_sequence() - last_state - 1;
       }
       out->latency_ms.push_back((now_us - frame.capture_unix_us()) / 1000.0);
+      if (frame.sensor_state_sequence() > last_state) {
+        out->first_latency_ms.push_back((now_us - frame.capture_unix_us()) / 1000.0);
+      }
       out->render_ms_sum += frame.render_us() / 1000.0;
       out->encode_ms_sum += frame.encode_us() / 1000.0;
       if (frame.stale()) ++out->stale_frames;
@@ -512,7 +519,7 @@ absl::Status Run(int argc, char** argv) {
 
   // Results.
   const double secs = std::max(1e-9, std::chrono::duration<double>(measured_until - measure_from).count());
-  std::vector<double> all_latency;
+  std::vector<double> all_latency, all_first_latency;
   std::vector<double> fps;
   std::uint64_t bytes = 0, skipped = 0, frames = 0, stale = 0, wrong_size = 0;
   std::string errors;
@@ -520,6 +527,7 @@ absl::Status Run(int argc, char** argv) {
     const ViewerResult& r = results[i];
     fps.push_back(r.frames / secs);
     all_latency.insert(all_latency.end(), r.latency_ms.begin(), r.latency_ms.end());
+    all_first_latency.insert(all_first_latency.end(), r.first_latency_ms.begin(), r.first_latency_ms.end());
     bytes += r.bytes;
     skipped += r.states_skipped;
     frames += r.frames;
@@ -531,6 +539,8 @@ absl::Status Run(int argc, char** argv) {
   double fps_mean = 0.0;
   for (double f : fps) fps_mean += f / static_cast<double>(fps.size());
   const double p50 = Percentile(all_latency, 50), p95 = Percentile(all_latency, 95), p99 = Percentile(all_latency, 99);
+  const double first_p50 = Percentile(all_first_latency, 50), first_p95 = Percentile(all_first_latency, 95),
+               first_p99 = Percentile(all_first_latency, 99);
   double cpu_percent = std::nan("");
   if (proc_start && proc_end && proc_end->cpu_s >= proc_start->cpu_s) {
     const double proc_secs = std::chrono::duration<double>(measured_until - measure_from).count();
@@ -551,6 +561,8 @@ absl::Status Run(int argc, char** argv) {
   }
   std::printf("\n  fps min / mean           %.1f / %.1f\n", fps_min, fps_mean);
   std::printf("  latency p50 / p95 / p99  %.1f / %.1f / %.1f ms (sensor capture -> frame received)\n", p50, p95, p99);
+  std::printf("  new capture p50/p95/p99  %.1f / %.1f / %.1f ms (sensor capture -> first frame showing it)\n", first_p50,
+              first_p95, first_p99);
   std::printf("  bandwidth                %.2f MB/s (%.1f kB per frame)\n", bytes / secs / 1e6,
               frames ? bytes / 1e3 / static_cast<double>(frames) : 0.0);
   std::printf("  daemon CPU               %s %%\n", Num(cpu_percent).c_str());
@@ -580,7 +592,9 @@ absl::Status Run(int argc, char** argv) {
       << ",\n  \"fps_min\": " << Num(fps_min, 2) << ",\n  \"fps_mean\": " << Num(fps_mean, 2) << ",\n  \"fps\": [";
     for (size_t i = 0; i < fps.size(); ++i) j << (i ? ", " : "") << Num(fps[i], 2);
     j << "],\n  \"latency_p50_ms\": " << Num(p50, 2) << ",\n  \"latency_p95_ms\": " << Num(p95, 2)
-      << ",\n  \"latency_p99_ms\": " << Num(p99, 2) << ",\n  \"peak_rss_mb\": " << Num(peak_rss_mb)
+      << ",\n  \"latency_p99_ms\": " << Num(p99, 2) << ",\n  \"capture_latency_p50_ms\": " << Num(first_p50, 2)
+      << ",\n  \"capture_latency_p95_ms\": " << Num(first_p95, 2)
+      << ",\n  \"capture_latency_p99_ms\": " << Num(first_p99, 2) << ",\n  \"peak_rss_mb\": " << Num(peak_rss_mb)
       << ",\n  \"rss_since_start_mb\": " << Num(hwm_mb) << ",\n  \"cpu_percent\": " << Num(cpu_percent)
       << ",\n  \"bytes_per_s\": " << Num(bytes / secs, 0) << ",\n  \"frames\": " << frames
       << ",\n  \"states_skipped\": " << skipped << ",\n  \"stale_frames\": " << stale

@@ -35,6 +35,7 @@ assert j["viewers"] == 2 and len(j["fps"]) == 2, j
 assert (j["width"], j["height"]) == (320, 180), j
 assert 0 < j["fps_min"] <= j["fps_mean"], j
 assert 0 < j["latency_p50_ms"] <= j["latency_p99_ms"] < 60000, j
+assert 0 < j["capture_latency_p50_ms"] <= j["capture_latency_p99_ms"] < 60000, j
 assert 20 < j["peak_rss_mb"] < 4096, j
 assert j["frames"] >= 2 and j["wrong_size_frames"] == 0 and j["stream_errors"] == 0, j
 assert j["stages"]["render"]["count"] >= 2, j
