@@ -214,6 +214,20 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
     bool local_any = false;
     for (int y = rows.begin(); y != rows.end(); ++y) {
       const std::uint32_t* raster_row = method == Method::kRaster ? &raster.triangles()[static_cast<size_t>(y) * width_] : nullptr;
+      if (raster_row) {
+        // The row's triangles' corners, then their vertices, are fetched before the first is
+        // shaded: neighbouring pixels name scattered triangles of a 1.8 MB index list, and
+        // perf annotate had put a fifth of this loop's samples on loading the first corner.
+        for (int x = scan.x0; x <= scan.x1; ++x) {
+          if (raster_row[x] != DomeRaster::kNoTriangle) __builtin_prefetch(&mesh.indices[3 * static_cast<size_t>(raster_row[x])]);
+        }
+        for (int x = scan.x0; x <= scan.x1; ++x) {
+          if (raster_row[x] == DomeRaster::kNoTriangle) continue;
+          const std::uint32_t* k = &mesh.indices[3 * static_cast<size_t>(raster_row[x])];
+          for (int i = 0; i < 3; ++i) __builtin_prefetch(&mesh.positions_in_upper[k[i]]);
+          __builtin_prefetch(&mesh.rgb[k[0]]);
+        }
+      }
       for (int x = scan.x0; x <= scan.x1; ++x) {
         // Most pixels of a view do not see the mesh: look the triangle up before any ray.
         if (raster_row && raster_row[x] == DomeRaster::kNoTriangle) continue;
