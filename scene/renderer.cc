@@ -22,22 +22,28 @@ namespace {
 
 constexpr int kTile = 4;  // 4 x 4 pixel tiles: one packet of 16 coherent rays
 
-// Bilinear weights of an RGB8 image at (U, V) in 1/16 px (pixel centres at +8), clamped at
-// the border: the top-left texel and the four weights, products of 4-bit fractions (sum 256),
-// which keeps the whole blend in integers. At the last row or column the pair steps back one
-// texel with the full weight on the far one, so a pair of texels always exists.
+// Where an RGB8 image is sampled bilinearly at (U, V) in 1/16 px (pixel centres at +8),
+// clamped at the border: the top-left texel and the fractions in 1/16 (0 - 16), which keeps
+// the whole blend in integers. At the last row or column the pair steps back one texel with
+// the full weight on the far one, so a pair of texels always exists.
 struct Taps {
   const std::uint8_t* p;
   size_t step;
-  int w00, w10, w01, w11;
+  int fx, fy;
 };
 inline Taps BilinearTaps(const FrameState::MipPlane& img, int U, int V) {
   const int x = std::max(U - 8, 0), y = std::max(V - 8, 0);
   int x0 = x >> 4, y0 = y >> 4, fx = x & 15, fy = y & 15;
   if (x0 >= img.cols - 1) { x0 = img.cols - 2; fx = 16; }
   if (y0 >= img.rows - 1) { y0 = img.rows - 2; fy = 16; }
-  return {img.data + static_cast<size_t>(y0) * img.step + 3 * static_cast<size_t>(x0), img.step,
-          (16 - fx) * (16 - fy), fx * (16 - fy), (16 - fx) * fy, fx * fy};
+  return {img.data + static_cast<size_t>(y0) * img.step + 3 * static_cast<size_t>(x0), img.step, fx, fy};
+}
+// 256 times the bilinear value of channel `ch`: the weights are products of the fractions
+// and sum to 256.
+inline int BilinearSum(const Taps& t, int ch) {
+  const int top = (16 - t.fx) * t.p[ch] + t.fx * t.p[3 + ch];
+  const int bottom = (16 - t.fx) * t.p[t.step + ch] + t.fx * t.p[t.step + 3 + ch];
+  return (16 - t.fy) * top + t.fy * bottom;
 }
 
 #if defined(__SSSE3__) && defined(__SSE4_1__)
@@ -52,13 +58,14 @@ inline __m128i TexelPair(const std::uint8_t* p) {
   const __m128i v = _mm_insert_epi16(_mm_cvtsi32_si128(static_cast<int>(lo)), hi, 2);
   return _mm_shuffle_epi8(v, _mm_setr_epi8(0, -1, 3, -1, 1, -1, 4, -1, 2, -1, 5, -1, -1, -1, -1, -1));
 }
-// Sum of the four taps times their weights scaled by `scale` / 256: int32 lanes R G B 0.
-inline __m128i WeightedSample(const Taps& t, int scale) {
-  auto pair = [scale](int left, int right) {
-    return _mm_set1_epi32(((left * scale + 128) >> 8) | (((right * scale + 128) >> 8) << 16));
-  };
-  return _mm_add_epi32(_mm_madd_epi16(TexelPair(t.p), pair(t.w00, t.w10)),
-                       _mm_madd_epi16(TexelPair(t.p + t.step), pair(t.w01, t.w11)));
+// BilinearSum of R, G and B as int32 lanes R G B 0: along each row first (pmaddwd of the
+// texel pair with 16 - fx and fx), then the two rows' sums (at most 4080, so they pair up as
+// 16-bit lanes) with 16 - fy and fy.
+inline __m128i BilinearSum(const Taps& t) {
+  const __m128i across = _mm_set1_epi32((t.fx << 16) | (16 - t.fx));
+  const __m128i top = _mm_madd_epi16(TexelPair(t.p), across);
+  const __m128i bottom = _mm_madd_epi16(TexelPair(t.p + t.step), across);
+  return _mm_madd_epi16(_mm_or_si128(top, _mm_slli_epi32(bottom, 16)), _mm_set1_epi32((t.fy << 16) | (16 - t.fy)));
 }
 #endif
 
@@ -322,9 +329,15 @@ inline void PrefetchBlend(const BlendTaps& t) {
 // The same as one 0xAABBGGRR texel, opaque.
 inline std::uint32_t SampleBlendTexel(const BlendTaps& t) {
   if (t.cameras == 0) return 0xFF000000u;
-  __m128i sum = WeightedSample(t.a, t.cameras == 2 ? t.weight_a : 256);
-  if (t.cameras == 2) sum = _mm_add_epi32(sum, WeightedSample(t.b, 256 - t.weight_a));
-  const __m128i v = _mm_srli_epi32(_mm_add_epi32(sum, _mm_set1_epi32(128)), 8);
+  __m128i v;
+  if (t.cameras == 2) {
+    // At most 65280 * 256 per lane: int32 holds it.
+    const __m128i sum = _mm_add_epi32(_mm_mullo_epi32(BilinearSum(t.a), _mm_set1_epi32(t.weight_a)),
+                                      _mm_mullo_epi32(BilinearSum(t.b), _mm_set1_epi32(256 - t.weight_a)));
+    v = _mm_srli_epi32(_mm_add_epi32(sum, _mm_set1_epi32(32768)), 16);
+  } else {
+    v = _mm_srli_epi32(_mm_add_epi32(BilinearSum(t.a), _mm_set1_epi32(128)), 8);
+  }
   return 0xFF000000u | static_cast<std::uint32_t>(_mm_cvtsi128_si32(_mm_packus_epi16(_mm_packs_epi32(v, v), v)));
 }
 #else
@@ -345,15 +358,13 @@ inline void SampleBlend(const BlendTaps& t, std::uint8_t* out) {
   out[0] = texel & 0xFF; out[1] = (texel >> 8) & 0xFF; out[2] = (texel >> 16) & 0xFF;
 #else
   const bool both = t.cameras == 2;
-  auto sample = [](const Taps& s, int ch) {
-    return s.w00 * s.p[ch] + s.w10 * s.p[3 + ch] + s.w01 * s.p[s.step + ch] + s.w11 * s.p[s.step + 3 + ch];
-  };
   if (!both) {
-    for (int ch = 0; ch < 3; ++ch) out[ch] = static_cast<std::uint8_t>((sample(t.a, ch) + 128) >> 8);
+    for (int ch = 0; ch < 3; ++ch) out[ch] = static_cast<std::uint8_t>((BilinearSum(t.a, ch) + 128) >> 8);
     return;
   }
   for (int ch = 0; ch < 3; ++ch) {
-    out[ch] = static_cast<std::uint8_t>((sample(t.a, ch) * t.weight_a + sample(t.b, ch) * (256 - t.weight_a) + 32768) >> 16);
+    out[ch] = static_cast<std::uint8_t>(
+        (BilinearSum(t.a, ch) * t.weight_a + BilinearSum(t.b, ch) * (256 - t.weight_a) + 32768) >> 16);
   }
 #endif
 }
