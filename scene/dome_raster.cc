@@ -63,7 +63,7 @@ bool DomeRaster::Covers(const Setup& s, int x, int y) {
   return true;
 }
 
-void DomeRaster::AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, ChunkOutput* out) const {
+void DomeRaster::AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, bool front_only, ChunkOutput* out) const {
   Projected q[3];
   for (int i = 0; i < 3; ++i) {
     q[i] = Project(p[i]);
@@ -73,10 +73,10 @@ void DomeRaster::AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, Ch
     q[i].y = static_cast<std::int32_t>(std::lround(q[i].v * kSubpixel));
   }
   const Projected* c[3] = {&q[0], &q[1], &q[2]};
-  AddProjected(c, triangle, out);
+  AddProjected(c, triangle, front_only, out);
 }
 
-void DomeRaster::AddProjected(const Projected* c[3], std::uint32_t triangle, ChunkOutput* out) const {
+void DomeRaster::AddProjected(const Projected* c[3], std::uint32_t triangle, bool front_only, ChunkOutput* out) const {
   Setup s;
   for (int i = 0; i < 3; ++i) {
     s.x[i] = c[i]->x;
@@ -95,6 +95,9 @@ void DomeRaster::AddProjected(const Projected* c[3], std::uint32_t triangle, Chu
   const std::int64_t area2 = static_cast<std::int64_t>(s.x[1] - s.x[0]) * (s.y[2] - s.y[0]) -
                              static_cast<std::int64_t>(s.x[2] - s.x[0]) * (s.y[1] - s.y[0]);
   if (area2 == 0) return;  // seen edge-on: covers no pixel centre
+  // Counter-clockwise seen from the eye is clockwise in the image, whose y runs down: a
+  // negative area.
+  if (front_only && area2 > 0) return;
   int order[3] = {0, 1, 2};
   if (area2 < 0) {  // both faces count: turn every triangle the same way round
     std::swap(s.x[1], s.x[2]);
@@ -189,7 +192,7 @@ void DomeRaster::AddProjected(const Projected* c[3], std::uint32_t triangle, Chu
   out->setups.push_back(s);
 }
 
-void DomeRaster::AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, ChunkOutput* out) const {
+void DomeRaster::AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, bool front_only, ChunkOutput* out) const {
   // Planes (n . p + d >= 0 inside) in the view frame: in front of the eye and inside the guard
   // band on each side.
   struct Plane { Eigen::Vector3f n; float d; };
@@ -226,7 +229,7 @@ void DomeRaster::AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, 
   }
   for (int i = 1; i + 1 < n; ++i) {
     const Eigen::Vector3f piece[3] = {poly[0], poly[i], poly[i + 1]};
-    AddSetup(piece, triangle, out);
+    AddSetup(piece, triangle, front_only, out);
   }
 }
 
@@ -333,11 +336,11 @@ size_t DomeRaster::Bytes() const {
 }
 
 void DomeRaster::Draw(const DomeMesh& dome, const VirtualCamera& view, const Eigen::Isometry3f& view_from_upper) {
-  Draw(dome.positions, dome.indices, view, view_from_upper);
+  Draw(dome.positions, dome.indices, view, view_from_upper, nullptr);
 }
 
 void DomeRaster::Draw(const std::vector<Eigen::Vector3f>& positions, const std::vector<std::uint32_t>& indices,
-                      const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh) {
+                      const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh, const FaceRanges* faces) {
   const int old_width = width_;
   width_ = view.width;
   height_ = view.height;
@@ -379,14 +382,32 @@ void DomeRaster::Draw(const std::vector<Eigen::Vector3f>& positions, const std::
     ChunkOutput& out = chunks_[chunk];
     out.setups.clear();
     out.splats.clear();
-    const size_t t_end = std::min(num_triangles, (chunk + 1) * kChunkTriangles);
-    for (size_t t = chunk * kChunkTriangles; t < t_end; ++t) {
+    const size_t t_begin = chunk * kChunkTriangles, t_end = std::min(num_triangles, (chunk + 1) * kChunkTriangles);
+    // The face range holding triangle t, followed as t grows.
+    size_t range = 0, range_end = std::numeric_limits<size_t>::max();
+    bool front_only = false;
+    if (faces != nullptr && faces->front_only.size() + 1 == faces->first.size() && !faces->front_only.empty()) {
+      range = static_cast<size_t>(std::upper_bound(faces->first.begin(), faces->first.end() - 1, t_begin) - faces->first.begin());
+      range = range == 0 ? 0 : range - 1;
+      range_end = faces->first[range + 1];
+      front_only = faces->front_only[range] != 0;
+    }
+    for (size_t t = t_begin; t < t_end; ++t) {
+      while (t >= range_end) {
+        if (++range + 1 < faces->first.size()) {
+          range_end = faces->first[range + 1];
+          front_only = faces->front_only[range] != 0;
+        } else {
+          range_end = std::numeric_limits<size_t>::max();
+          front_only = false;
+        }
+      }
       const std::uint32_t* k = &indices[3 * t];
       const Projected* c[3] = {&projected_[k[0]], &projected_[k[1]], &projected_[k[2]]};
       const std::uint32_t all = c[0]->outside & c[1]->outside & c[2]->outside;
       const std::uint32_t any = c[0]->outside | c[1]->outside | c[2]->outside;
       if (any == 0) {
-        AddProjected(c, static_cast<std::uint32_t>(t), &out);
+        AddProjected(c, static_cast<std::uint32_t>(t), front_only, &out);
         continue;
       }
       // All three behind the eye, or (all in front) all beyond the guard band on one side:
@@ -394,7 +415,7 @@ void DomeRaster::Draw(const std::vector<Eigen::Vector3f>& positions, const std::
       if (all & kOutsideNear) continue;
       if (!(any & kOutsideNear) && (all & kOutsideBand)) continue;
       const Eigen::Vector3f p[3] = {view_positions_[k[0]], view_positions_[k[1]], view_positions_[k[2]]};
-      AddClipped(p, static_cast<std::uint32_t>(t), &out);
+      AddClipped(p, static_cast<std::uint32_t>(t), front_only, &out);
     }
   });
   // Bands list their triangles by pointer into the chunks, in chunk order (the order a tie in

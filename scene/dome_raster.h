@@ -27,10 +27,19 @@ class DomeRaster {
   // Draws `dome` (upper frame) as seen by `view`, placed by `view_from_upper`. Both faces of
   // every triangle count, as for a ray. Reuses its buffers: no allocation once sized.
   void Draw(const DomeMesh& dome, const VirtualCamera& view, const Eigen::Isometry3f& view_from_upper);
+  // Triangles drawn with their front face only: range r, triangles [first[r], first[r + 1]),
+  // where front_only[r]. A front face winds counter-clockwise seen from the eye, as a closed
+  // mesh's outward faces do: seen from outside such a mesh its back faces are never nearest,
+  // and dropping them halves the pixels the raster scans. Seen from inside it (or with the
+  // mesh cut by the near plane), both faces count.
+  struct FaceRanges {
+    std::vector<std::uint32_t> first;  // one entry per range, then the end
+    std::vector<std::uint8_t> front_only;
+  };
   // The same for any mesh: `indices` holds 3 vertex indices per triangle, and the triangle a
-  // pixel reports is its place there (index / 3).
+  // pixel reports is its place there (index / 3). Without `faces` both faces of all count.
   void Draw(const std::vector<Eigen::Vector3f>& positions, const std::vector<std::uint32_t>& indices,
-            const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh);
+            const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh, const FaceRanges* faces = nullptr);
 
   int width() const { return width_; }
   int height() const { return height_; }
@@ -86,11 +95,11 @@ class DomeRaster {
   Projected Project(const Eigen::Vector3f& p) const;
   // Adds the triangle with view-space corners `p` (already inside the guard band and in front
   // of the eye, or clipped so) to `out`.
-  void AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, ChunkOutput* out) const;
+  void AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, bool front_only, ChunkOutput* out) const;
   // The same for corners already projected (all inside the guard band, in front of the eye).
-  void AddProjected(const Projected* c[3], std::uint32_t triangle, ChunkOutput* out) const;
+  void AddProjected(const Projected* c[3], std::uint32_t triangle, bool front_only, ChunkOutput* out) const;
   // Clips a triangle that crosses the near plane or leaves the guard band and adds its pieces.
-  void AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, ChunkOutput* out) const;
+  void AddClipped(const Eigen::Vector3f p[3], std::uint32_t triangle, bool front_only, ChunkOutput* out) const;
   // Whether `s` covers the centre of pixel (x, y), by ScanBand's edge functions and tie rule.
   static bool Covers(const Setup& s, int x, int y);
   void ScanBand(int band);

@@ -760,7 +760,9 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     DomeRaster* machine_raster = nullptr;
     if (options.arm != ArmStyle::kHidden && !machine_indices_.empty()) {
       machine_raster = cache ? &cache->raster : &offline_raster;
-      machine_raster->Draw(frame.machine_positions, machine_indices_, view, upper_from_view.inverse().cast<float>());
+      const DomeRaster::FaceRanges faces = MachineFaces(frame, view, upper_from_view);
+      machine_raster->Draw(frame.machine_positions, machine_indices_, view, upper_from_view.inverse().cast<float>(),
+                           &faces);
       if (cache) cache->raster_holds_dome = false;
     }
     RenderDirect(frame, upper_from_view, view, options, depth, rgb, nullptr, /*from_texture=*/true, machine_raster);
@@ -790,6 +792,35 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
   }
   RenderCached(frame, options, depth, cache, rgb);
   finish();
+}
+
+DomeRaster::FaceRanges Renderer::MachineFaces(const FrameState& frame, const VirtualCamera& view,
+                                              const Eigen::Isometry3d& upper_from_view) const {
+  DomeRaster::FaceRanges faces;
+  faces.first = machine_first_triangle_;
+  faces.front_only.assign(machine_first_triangle_.size() - 1, 0);
+  if (!machine_front_faces_only_) return faces;
+  // A link's mesh is closed (its faces wound outwards): from outside its box, with the box
+  // wholly in front of the near plane, only its front faces can be nearest. The margin keeps
+  // the eye clear of the mesh by more than the raster's near plane.
+  constexpr double kMarginM = 0.05;
+  const Eigen::Isometry3d view_from_upper = upper_from_view.inverse();
+  for (size_t l = 0; l + 1 < machine_first_triangle_.size(); ++l) {
+    const Eigen::AlignedBox3d box(link_bounds_[l].min().cast<double>() - Eigen::Vector3d::Constant(kMarginM),
+                                  link_bounds_[l].max().cast<double>() + Eigen::Vector3d::Constant(kMarginM));
+    const Eigen::Isometry3d view_from_link = view_from_upper * frame.upper_from_links[l];
+    bool outside = true;
+    if (view.projection == Projection::kPinhole) {
+      outside = !box.contains(view_from_link.inverse().translation());
+    } else {
+      // Parallel rays start on the view's plane: the box must lie wholly beyond it.
+      for (int corner = 0; corner < 8 && outside; ++corner) {
+        outside = (view_from_link * box.corner(static_cast<Eigen::AlignedBox3d::CornerType>(corner))).z() > 0.0;
+      }
+    }
+    faces.front_only[l] = outside ? 1 : 0;
+  }
+  return faces;
 }
 
 Renderer::MachineTexel Renderer::PlaceMachineTexel(int link, unsigned prim, float u, float v, float footprint_m) const {

@@ -189,6 +189,10 @@ class Renderer {
   // pixel's coordinates are evaluated exactly: the reference the blocks must match (tests).
   // Set before rendering, not during.
   void set_smooth_texture_blocks(bool on) { smooth_texture_blocks_ = on; }
+  // Through the texture the machine is rasterised with only the front faces of links seen
+  // from outside (DomeRaster::FaceRanges); off, both faces of all: the reference (tests).
+  // Set before rendering, not during.
+  void set_machine_front_faces_only(bool on) { machine_front_faces_only_ = on; }
 
  private:
   Renderer() = default;
@@ -225,6 +229,9 @@ class Renderer {
   // Reads cache->raster, which must hold this view's dome: a view gets its cache on its second
   // frame, and its first drew the raster.
   void BuildViewCache(const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view, ViewCache* cache) const;
+  // Which of the machine's links the view's raster draws with their front faces only.
+  DomeRaster::FaceRanges MachineFaces(const FrameState& frame, const VirtualCamera& view,
+                                      const Eigen::Isometry3d& upper_from_view) const;
   struct TileProjections;
   struct TilePacket;
   struct DomeTile;
@@ -304,6 +311,7 @@ class Renderer {
   std::vector<std::uint32_t> machine_indices_;
   std::vector<std::uint32_t> machine_first_vertex_, machine_first_triangle_;
   bool smooth_texture_blocks_ = true;
+  bool machine_front_faces_only_ = true;
 };
 
 // Seed 000 Eq. 6: weight of the camera with the smaller incidence angle, given the difference

@@ -203,6 +203,65 @@ VirtualCamera ComparisonView() {
   return view;
 }
 
+// A cube of side 2 around `centre`, its 12 triangles wound outwards.
+void OutwardCube(const Eigen::Vector3f& centre, std::vector<Eigen::Vector3f>* positions, std::vector<std::uint32_t>* indices) {
+  const std::uint32_t base = static_cast<std::uint32_t>(positions->size());
+  for (int i = 0; i < 8; ++i) {
+    positions->push_back(centre + Eigen::Vector3f(i & 1 ? 1.0f : -1.0f, i & 2 ? 1.0f : -1.0f, i & 4 ? 1.0f : -1.0f));
+  }
+  // Per axis and side, the face's corners in order around it; each quad is two triangles,
+  // turned where their normal would point inwards.
+  const std::uint32_t quads[6][4] = {{0, 2, 6, 4}, {1, 3, 7, 5}, {0, 1, 5, 4}, {2, 3, 7, 6}, {0, 1, 3, 2}, {4, 5, 7, 6}};
+  for (const auto& q : quads) {
+    const std::uint32_t halves[2][3] = {{q[0], q[1], q[2]}, {q[0], q[2], q[3]}};
+    for (const auto& t : halves) {
+      std::uint32_t a = base + t[0], b = base + t[1], c = base + t[2];
+      const Eigen::Vector3f& pa = (*positions)[a];
+      const Eigen::Vector3f n = ((*positions)[b] - pa).cross((*positions)[c] - pa);
+      if (n.dot(pa - centre) < 0.0f) std::swap(b, c);
+      indices->insert(indices->end(), {a, b, c});
+    }
+  }
+}
+
+TEST(DomeRasterFaces, FrontFacesAloneCoverAClosedMeshSeenFromOutside) {
+  VirtualCamera view = ComparisonView();
+  const Eigen::Isometry3f view_from_mesh = Eigen::Isometry3f::Identity();
+  std::vector<Eigen::Vector3f> positions;
+  std::vector<std::uint32_t> indices;
+  OutwardCube({0.5f, -0.3f, 6.0f}, &positions, &indices);  // in front of the eye
+  OutwardCube({0.0f, 0.0f, 0.0f}, &positions, &indices);   // around the eye
+  auto drawn = [](const DomeRaster& r, std::uint32_t first, std::uint32_t last) {
+    int n = 0;
+    for (std::uint32_t t : r.triangles()) n += t != DomeRaster::kNoTriangle && t >= first && t < last;
+    return n;
+  };
+  for (auto projection : {Projection::kPinhole, Projection::kOrthographic}) {
+    view.projection = projection;
+    view.metres_per_pixel = 0.02;
+    DomeRaster both, front, mixed;
+    // Only the cube in front: seen from outside, front faces alone give every pixel the
+    // triangle both faces give it.
+    const std::vector<std::uint32_t> first_cube(indices.begin(), indices.begin() + 36);
+    DomeRaster::FaceRanges one{{0, 12}, {1}};
+    both.Draw(positions, first_cube, view, view_from_mesh);
+    front.Draw(positions, first_cube, view, view_from_mesh, &one);
+    EXPECT_GT(drawn(both, 0, 12), 1000);
+    EXPECT_EQ(front.triangles(), both.triangles());
+    // With the eye inside the second cube every face of it is a back face: front faces alone
+    // drop it, a range marked for both faces keeps it.
+    DomeRaster::FaceRanges all_front{{0, 12, 24}, {1, 1}}, inside_both{{0, 12, 24}, {1, 0}};
+    front.Draw(positions, indices, view, view_from_mesh, &all_front);
+    mixed.Draw(positions, indices, view, view_from_mesh, &inside_both);
+    both.Draw(positions, indices, view, view_from_mesh);
+    if (projection == Projection::kPinhole) {
+      EXPECT_EQ(drawn(front, 12, 24), 0);
+      EXPECT_GT(drawn(both, 12, 24), 1000);
+    }
+    EXPECT_EQ(mixed.triangles(), both.triangles());
+  }
+}
+
 TEST(DomeRasterSpans, WideTrianglesCoverExactlyWhatTheBoxScanCovers) {
   // Wide triangles are scanned in row spans cut by their edge functions; the spans must give
   // the pixels, ties and depth winners of the per-pixel edge tests bit for bit. Random

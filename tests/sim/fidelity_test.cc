@@ -225,6 +225,44 @@ TEST_F(FidelityTest, SmoothTextureBlocksRenderWhatTheTilesRender) {
   }
 }
 
+TEST_F(FidelityTest, MachineFrontFacesAloneRenderWhatBothFacesRender) {
+  // Through the texture the machine's raster drops the back faces of links seen from outside
+  // their boxes. The links are closed meshes wound outwards, so the pictures must agree but
+  // for the odd pixel where a mesh has a gap; a wrong sign would drop the faces that show
+  // (percents of the view), and the operator's seat inside the cab needs the cab's both faces.
+  auto textured = MakeTexturedRenderer();
+  ASSERT_NE(textured, nullptr);
+  for (double t : {1.0, 7.5}) {
+    auto frame = PrepareAt(*sim_, *textured, t);
+    ASSERT_TRUE(frame.ok()) << frame.status();
+    for (const char* preset : {"rear", "left", "right", "front-high", "birdseye", "operator"}) {
+      auto view = scene::ViewPreset(preset, 400, 240, 0.05);
+      ASSERT_TRUE(view.ok());
+      scene::RenderOptions options;
+      options.dome = scene::DomeSampling::kTexture;
+      cv::Mat front, both, hidden;
+      textured->Render(**frame, *view, options, &front);
+      textured->set_machine_front_faces_only(false);
+      textured->Render(**frame, *view, options, &both);
+      textured->set_machine_front_faces_only(true);
+      options.arm = scene::ArmStyle::kHidden;
+      textured->Render(**frame, *view, options, &hidden);
+      auto differing = [](const cv::Mat& a, const cv::Mat& b) {
+        cv::Mat diff, worst;
+        cv::absdiff(a, b, diff);
+        cv::Mat channels[3];
+        cv::split(diff, channels);
+        worst = cv::max(cv::max(channels[0], channels[1]), channels[2]);
+        return cv::countNonZero(worst > 8);
+      };
+      const int machine = differing(both, hidden), dropped = differing(front, both);
+      std::printf("t=%.1f %s: machine on %d px, %d px differ with front faces alone\n", t, preset, machine, dropped);
+      EXPECT_GT(machine, 500) << preset;  // the machine is in the view
+      EXPECT_LE(dropped, static_cast<int>(0.0002 * front.total())) << preset;
+    }
+  }
+}
+
 TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
   auto textured = MakeTexturedRenderer();
   ASSERT_NE(textured, nullptr);
