@@ -75,7 +75,12 @@ Load:
   --wait S                   how long to wait for the daemon's first frame (default 1800)
   --json FILE                also write the results as JSON (keys: fps_min, fps_mean,
                              latency_p50_ms, latency_p95_ms, latency_p99_ms, peak_rss_mb,
-                             viewers, width, height, ...)
+                             viewers, width, height, capture_latency_p50/p95/p99_ms, ...)
+
+Latency is measured twice: every frame's age (sensor capture -> frame received), and for each
+new sensor state the age of the first frame that shows it (capture latency). A state stays
+the newest for a sensor period, so every frame's age includes up to 67 ms at 15 Hz however
+fast the daemon renders; the capture latency does not.
 )";
 
 std::int64_t NowUnixUs() {
