@@ -30,8 +30,8 @@ class DomeRaster {
   // Triangles drawn with their front face only: range r, triangles [first[r], first[r + 1]),
   // where front_only[r]. A front face winds counter-clockwise seen from the eye, as a closed
   // mesh's outward faces do: seen from outside such a mesh its back faces are never nearest,
-  // and dropping them halves the pixels the raster scans. Seen from inside it (or with the
-  // mesh cut by the near plane), both faces count.
+  // and dropping them spares scanning every layer behind its near side. Seen from inside it
+  // (or with the mesh cut by the near plane), both faces must count: the caller says which.
   struct FaceRanges {
     std::vector<std::uint32_t> first;  // one entry per range, then the end
     std::vector<std::uint8_t> front_only;
