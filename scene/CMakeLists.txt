@@ -28,9 +28,11 @@ target_link_libraries(excaview_scene
 
 # The renderer's texture sampling and the raster's depth test use SSSE3/SSE4.1 (x86-64-v2,
 # every x86-64 server CPU since about 2009) when the compiler targets them; elsewhere they fall
-# back to plain C++.
+# back to plain C++. EXCAVIEW_PORTABLE builds the fallbacks on x86-64 too, so that the tests
+# can hold them to what the vector code draws.
+option(EXCAVIEW_PORTABLE "Plain C++ instead of the SSSE3/SSE4.1 paths (to test the fallbacks)" OFF)
 include(CheckCXXCompilerFlag)
 check_cxx_compiler_flag(-march=x86-64-v2 EXCAVIEW_HAS_X86_64_V2)
-if(EXCAVIEW_HAS_X86_64_V2 AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+if(EXCAVIEW_HAS_X86_64_V2 AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64" AND NOT EXCAVIEW_PORTABLE)
   set_source_files_properties(renderer.cc dome_raster.cc PROPERTIES COMPILE_OPTIONS -march=x86-64-v2)
 endif()
