@@ -1271,9 +1271,22 @@ bool Renderer::ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode,
   _mm_store_ps(cq, weight);
   _mm_store_ps(mu, m.u);
   _mm_store_ps(mv, m.v);
+  // Inside the ground's fine disc the ground map is affine, the same operations as
+  // GroundMap's inner branch. The disc is convex, so a block whose corners lie inside it (with
+  // a margin for rounding) lies inside it whole: then the radius is not needed per pixel.
+  bool fine_disc = false;
+  if (on_ground) {
+    const __m128 r2 = _mm_add_ps(_mm_mul_ps(c.x, c.x), _mm_mul_ps(c.y, c.y));
+    const float inner = 0.99f * layout.fine_radius() * layout.fine_radius();
+    fine_disc = _mm_movemask_ps(_mm_cmplt_ps(r2, _mm_set1_ps(inner))) == 0xF;
+  }
+  const __m128 inv_texel = _mm_set1_ps(layout.inv_texel()), centre = _mm_set1_ps(layout.ground_centre());
   // Texture coordinates from what is interpolated.
   auto coords = [&](__m128 a, __m128 b, __m128* u, __m128* v) {
-    if (on_ground) {
+    if (fine_disc) {
+      *u = _mm_add_ps(centre, _mm_mul_ps(a, inv_texel));
+      *v = _mm_add_ps(centre, _mm_mul_ps(b, inv_texel));
+    } else if (on_ground) {
       GroundMap(layout, a, b, u, v);
     } else {
       *u = a;
