@@ -26,17 +26,24 @@ constexpr int kTile = 4;  // 4 x 4 pixel tiles: one packet of 16 coherent rays
 // clamped at the border: the top-left texel and the fractions in 1/16 (0 - 16), which keeps
 // the whole blend in integers. At the last row or column the pair steps back one texel with
 // the full weight on the far one, so a pair of texels always exists.
+struct TapPlace {
+  int x0, y0, fx, fy;
+};
+inline TapPlace ClampedTap(int U, int V, int cols, int rows) {
+  const int x = std::max(U - 8, 0), y = std::max(V - 8, 0);
+  TapPlace t{x >> 4, y >> 4, x & 15, y & 15};
+  if (t.x0 >= cols - 1) { t.x0 = cols - 2; t.fx = 16; }
+  if (t.y0 >= rows - 1) { t.y0 = rows - 2; t.fy = 16; }
+  return t;
+}
 struct Taps {
   const std::uint8_t* p;
   size_t step;
   int fx, fy;
 };
 inline Taps BilinearTaps(const FrameState::MipPlane& img, int U, int V) {
-  const int x = std::max(U - 8, 0), y = std::max(V - 8, 0);
-  int x0 = x >> 4, y0 = y >> 4, fx = x & 15, fy = y & 15;
-  if (x0 >= img.cols - 1) { x0 = img.cols - 2; fx = 16; }
-  if (y0 >= img.rows - 1) { y0 = img.rows - 2; fy = 16; }
-  return {img.data + static_cast<size_t>(y0) * img.step + 3 * static_cast<size_t>(x0), img.step, fx, fy};
+  const TapPlace t = ClampedTap(U, V, img.cols, img.rows);
+  return {img.data + static_cast<size_t>(t.y0) * img.step + 3 * static_cast<size_t>(t.x0), img.step, t.fx, t.fy};
 }
 // 256 times the bilinear value of channel `ch`: the weights are products of the fractions
 // and sum to 256.
@@ -396,6 +403,21 @@ inline int SelectPicks(const DomeSampleRecord& record, CameraMask allowed, int t
     if (++n == 2) break;
   }
   return n;
+}
+
+// A texture record's blend (Eq. 4-6) under the triangle masks, placed: black where the
+// record has no dome point. `weight` is Renderer::BlendWeight.
+template <class Weight>
+inline BlendTaps RecordTaps(const Planes& planes, const CameraMask* tri_mask, const DomeSampleRecord& record, int to16,
+                            Weight weight) {
+  if (record.triangle == DomeSampleRecord::kNoHit) {
+    BlendTaps none;
+    none.cameras = 0;
+    return none;
+  }
+  Pick picks[2];
+  const int n = SelectPicks(record, tri_mask[record.triangle], to16, picks);
+  return PlaceBlend(planes, picks[0], picks[1], n == 2 ? weight(picks[1].incidence - picks[0].incidence) : 256);
 }
 
 // A texture's mip levels as 0xAABBGGRR texels: level 0 is `rgb` itself, each next one half as
@@ -836,11 +858,8 @@ Renderer::MachineTexel Renderer::PlaceMachineTexel(int link, unsigned prim, floa
   // OpenGL's texture coordinates (Texture), repeating; texel centres at +8 in 1/16 texel.
   const int U = RoundNonNegative((uv.x() - std::floor(uv.x())) * static_cast<float>(16 * img.cols));
   const int V = RoundNonNegative((1.0f - (uv.y() - std::floor(uv.y()))) * static_cast<float>(16 * img.rows));
-  const int x = std::max(U - 8, 0), y = std::max(V - 8, 0);
-  int x0 = x >> 4, y0 = y >> 4, fx = x & 15, fy = y & 15;
-  if (x0 >= img.cols - 1) { x0 = img.cols - 2; fx = 16; }
-  if (y0 >= img.rows - 1) { y0 = img.rows - 2; fy = 16; }
-  return {img.ptr<std::uint32_t>(y0) + x0, static_cast<int>(img.step / 4), fx, fy};
+  const TapPlace t = ClampedTap(U, V, img.cols, img.rows);
+  return {img.ptr<std::uint32_t>(t.y0) + t.x0, static_cast<int>(img.step / 4), t.fx, t.fy};
 }
 
 Eigen::Vector3f Renderer::ShadeMachineTexel(int link, const MachineTexel& texel, const Eigen::Vector3f& n_upper,
@@ -1499,13 +1518,7 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
 
 void Renderer::ShadeRecord(const FrameState& frame, const CameraMask* tri_mask, const DomeSampleRecord& record,
                            int to16, std::uint8_t* out) const {
-  if (record.triangle == DomeSampleRecord::kNoHit) {
-    out[0] = out[1] = out[2] = 0;
-    return;
-  }
-  Pick picks[2];
-  const int n = SelectPicks(record, tri_mask[record.triangle], to16, picks);
-  BlendPicks(frame.planes, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256, out);
+  SampleBlend(RecordTaps(frame.planes, tri_mask, record, to16, [this](int diff) { return BlendWeight(diff); }), out);
 }
 
 namespace {
@@ -1620,12 +1633,8 @@ void Renderer::FillTextureTile(const FrameState& frame, RenderMode mode, DomePar
     // rows, and their misses then overlap instead of stalling one texel after the other.
     BlendTaps taps[DomeTextureLayout::kTileStride];
     for (int lx = 0; lx < DomeTextureLayout::kTileStride; ++lx) {
-      const DomeSampleRecord& record = row[std::min(x0 + lx, grid.size - 1)];
-      taps[lx].cameras = 0;
-      if (record.triangle == DomeSampleRecord::kNoHit) continue;
-      Pick picks[2];
-      const int n = SelectPicks(record, tri_mask[record.triangle], to16, picks);
-      taps[lx] = PlaceBlend(frame.planes, picks[0], picks[1], n == 2 ? BlendWeight(picks[1].incidence - picks[0].incidence) : 256);
+      taps[lx] = RecordTaps(frame.planes, tri_mask, row[std::min(x0 + lx, grid.size - 1)], to16,
+                            [this](int diff) { return BlendWeight(diff); });
       PrefetchBlend(taps[lx]);
     }
     for (int lx = 0; lx < DomeTextureLayout::kTileStride; ++lx) out[lx] = SampleBlendTexel(taps[lx]);
