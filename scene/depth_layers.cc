@@ -38,6 +38,60 @@ bool CrossPlane(const Eigen::Vector3f& p0, const Eigen::Vector3f& p1, const Eige
   return true;
 }
 
+// A triangle's plane seen from a view, as ratios of linear forms over a pixel centre's offset
+// w = (u, v, 1) from the view's centre (view frame, the raster's): the barycentric coordinates
+// where the pixel's ray crosses the plane are b1 = (f1 . w) / (d . w) and b2 = (f2 . w) / (d .
+// w), and the distance along the ray (ft . w) / (d . w), times |(u, v, focal)| for a pinhole.
+// Set once per triangle, this leaves a pixel, and its neighbours (w + x or y), a few
+// multiply-adds and a division instead of a ray in the mesh frame and its plane crossing.
+struct PlaneForms {
+  float f1[3], f2[3], ft[3], d[3];
+
+  // False for a degenerate triangle, or an orthographic view edge-on to its plane. In double:
+  // the forms subtract terms about (distance / triangle size) times larger than their result.
+  bool Set(const Eigen::Vector3f& p0, const Eigen::Vector3f& p1, const Eigen::Vector3f& p2, bool pinhole, float focal,
+           float mpp) {
+    const Eigen::Vector3d q0 = p0.cast<double>();
+    const Eigen::Vector3d e1 = p1.cast<double>() - q0, e2 = p2.cast<double>() - q0;
+    const Eigen::Vector3d n = e1.cross(e2);
+    const double nn = n.squaredNorm();
+    if (!(nn > 0.0) || !std::isfinite(nn)) return false;
+    // (point - q0) . k_i / nn is b_i on the plane.
+    const Eigen::Vector3d k[2] = {e2.cross(n), n.cross(e1)};
+    float* f[2] = {f1, f2};
+    const double c = n.dot(q0);
+    if (pinhole) {
+      // The ray's points s D, D = (u, v, focal): s = c / (n . D).
+      for (int i = 0; i < 2; ++i) {
+        const Eigen::Vector3d a = (c * k[i] - q0.dot(k[i]) * n) / nn;
+        f[i][0] = static_cast<float>(a.x());
+        f[i][1] = static_cast<float>(a.y());
+        f[i][2] = static_cast<float>(a.z() * focal);
+      }
+      d[0] = static_cast<float>(n.x());
+      d[1] = static_cast<float>(n.y());
+      d[2] = static_cast<float>(n.z() * focal);
+      ft[0] = ft[1] = 0.0f;
+      ft[2] = static_cast<float>(c);
+      return true;
+    }
+    // The ray's points O + s z, O = (u mpp, v mpp, 0): s = (c - n . O) / n.z.
+    if (n.z() == 0.0) return false;
+    for (int i = 0; i < 2; ++i) {
+      const Eigen::Vector3d b = (k[i] - n * (k[i].z() / n.z())) / nn;
+      f[i][0] = static_cast<float>(b.x() * mpp);
+      f[i][1] = static_cast<float>(b.y() * mpp);
+      f[i][2] = static_cast<float>((c * k[i].z() / n.z() - q0.dot(k[i])) / nn);
+    }
+    d[0] = d[1] = 0.0f;
+    d[2] = 1.0f;
+    ft[0] = static_cast<float>(-mpp * n.x() / n.z());
+    ft[1] = static_cast<float>(-mpp * n.y() / n.z());
+    ft[2] = static_cast<float>(c / n.z());
+    return true;
+  }
+};
+
 // Premultiplied "over": the source colour (0..255) at coverage `a` (0..1) over (c, alpha).
 inline void Over(const Eigen::Vector3f& colour, float a, Eigen::Vector3f* c, float* alpha) {
   *c = colour * a + *c * (1.0f - a);
@@ -195,6 +249,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   // Scratch shared by all views (see Bytes()), held only for this call.
   RasterLease lease;
   DomeRaster& raster = lease.raster();
+  const std::vector<Eigen::Vector3f>& view_positions = raster.view_positions();
   // The pixels to look at: for the raster only those it can have drawn, else the whole view.
   DomeRaster::PixelBounds scan{0, 0, width_ - 1, height_ - 1};
   if (method == Method::kRaster) {
@@ -206,15 +261,95 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   const bool need_grid = (layers & (kDepthWireframe | kDepthPoints)) != 0;
   const float wire_half = 0.5f * style.wire_width_px;
   const float wire_every = static_cast<float>(std::max(1, style.wire_every));
+  const float inv_wire_every = 1.0f / wire_every;
+  // How far from a line's centre, in pixels, it still covers some of a pixel (Coverage).
+  const float wire_reach2 = (wire_half + 0.5f) * (wire_half + 0.5f);
   const int point_every = std::max(1, style.point_every);
   const int cols = mesh.cols;
+
+  // The layers at pixel (x, y), where its ray crosses the triangle with vertices k (grid
+  // coordinates g) at barycentric coordinates (b1, b2) and distance t; db[axis] is how much
+  // (b1, b2) change from there to the right (0) and lower (1) neighbour's crossing of the
+  // same plane (when have_db). True when the pixel got a colour.
+  auto shade = [&](int x, int y, const std::uint32_t k[3], const Eigen::Vector2f g[3], float b1, float b2, float t,
+                   bool have_db, const float db[2][2]) {
+    // The raster and Embree may report a triangle for a pixel whose centre lies a hair
+    // outside it (shared edges, float rounding): clamp into the triangle.
+    b1 = std::clamp(b1, 0.0f, 1.0f);
+    b2 = std::clamp(b2, 0.0f, 1.0f - b1);
+    const float w[3] = {1.0f - b1 - b2, b1, b2};
+    t = std::max(0.0f, t);
+    Eigen::Vector3f colour(0.0f, 0.0f, 0.0f);
+    float alpha = 0.0f;
+    if (layers & kDepthSurface) {
+      for (int i = 0; i < 3; ++i) {
+        const auto& c = mesh.rgb[k[i]];
+        colour += w[i] * Eigen::Vector3f(c[0], c[1], c[2]);
+      }
+      alpha = 1.0f;
+    }
+    if (need_grid && have_db) {
+      // Grid coordinates (vertex column, row) here, and their rate of change across the
+      // screen: the grid's scale in pixels here.
+      const Eigen::Vector2f here = w[0] * g[0] + w[1] * g[1] + w[2] * g[2];
+      const Eigen::Vector2f g1 = g[1] - g[0], g2 = g[2] - g[0];
+      Eigen::Matrix2f jac;  // d(grid) / d(pixel), columns x and y
+      for (int axis = 0; axis < 2; ++axis) jac.col(axis) = db[axis][0] * g1 + db[axis][1] * g2;
+      if (layers & kDepthPoints) {
+        const Eigen::Vector2f nearest(point_every * std::round(here.x() / point_every),
+                                      point_every * std::round(here.y() / point_every));
+        const float det = jac.determinant();
+        if (nearest.x() < static_cast<float>(cols) && nearest.y() < static_cast<float>(mesh.rows) &&
+            std::abs(det) > 1e-12f) {
+          const size_t kv = static_cast<size_t>(nearest.y()) * cols + static_cast<size_t>(nearest.x());
+          if (mesh.valid[kv]) {
+            const Eigen::Vector2f offset_px = jac.inverse() * (nearest - here);
+            const auto& c = mesh.rgb[kv];
+            Over(Eigen::Vector3f(c[0], c[1], c[2]), Coverage(offset_px.norm(), style.point_radius_px), &colour, &alpha);
+          }
+        }
+      }
+      if (layers & kDepthWireframe) {
+        float cover = 0.0f;
+        for (int axis = 0; axis < 2; ++axis) {
+          // Grid coordinates are not negative: rounding is adding a half and truncating.
+          const float v = here[axis];
+          const float off = std::abs(v - wire_every * static_cast<float>(static_cast<int>(v * inv_wire_every + 0.5f)));
+          // Most pixels lie farther from a line than its reach: no root, no division for them.
+          const float rate2 = jac.row(axis).squaredNorm();  // (grid units per pixel across the line)^2
+          if (off * off >= wire_reach2 * rate2 || rate2 <= 1e-18f) continue;
+          cover = std::max(cover, Coverage(off / std::sqrt(rate2), wire_half));
+        }
+        if (cover > 0.0f) {
+          const float h = w[0] * mesh.height_m[k[0]] + w[1] * mesh.height_m[k[1]] + w[2] * mesh.height_m[k[2]];
+          const auto c = HeightColour(h, style.height_range_m);
+          Over(Eigen::Vector3f(c[0], c[1], c[2]), cover, &colour, &alpha);
+        }
+      }
+    }
+    if (alpha <= 0.0f) return false;
+    // Rounded by adding a half and truncating (all values are >= 0): lround is a call.
+    std::uint32_t packed = static_cast<std::uint32_t>(std::min(1.0f, alpha) * 255.0f + 0.5f) << 24;
+    for (int ch = 0; ch < 3; ++ch) {
+      packed |= static_cast<std::uint32_t>(std::clamp(colour[ch], 0.0f, 255.0f) + 0.5f) << (8 * ch);
+    }
+    if ((packed >> 24) == 0) return false;
+    const size_t pixel = static_cast<size_t>(y) * width_ + x;
+    rgba_[pixel] = packed;
+    distance_[pixel] = t;
+    return true;
+  };
+  auto grid_of = [cols](std::uint32_t v) {
+    return Eigen::Vector2f(static_cast<float>(v % static_cast<std::uint32_t>(cols)),
+                           static_cast<float>(v / static_cast<std::uint32_t>(cols)));
+  };
 
   std::atomic<bool> any{false};
   tbb::parallel_for(tbb::blocked_range<int>(scan.y0, scan.y1 + 1, 8), [&](const tbb::blocked_range<int>& rows) {
     bool local_any = false;
     for (int y = rows.begin(); y != rows.end(); ++y) {
-      const std::uint32_t* raster_row = method == Method::kRaster ? &raster.triangles()[static_cast<size_t>(y) * width_] : nullptr;
-      if (raster_row) {
+      if (method == Method::kRaster) {
+        const std::uint32_t* raster_row = &raster.triangles()[static_cast<size_t>(y) * width_];
         // The row's triangles' corners, then their vertices, are fetched before the first is
         // shaded: neighbouring pixels name scattered triangles of a 1.8 MB index list, and
         // perf annotate had put a fifth of this loop's samples on loading the first corner.
@@ -224,126 +359,98 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
         for (int x = scan.x0; x <= scan.x1; ++x) {
           if (raster_row[x] == DomeRaster::kNoTriangle) continue;
           const std::uint32_t* k = &mesh.indices[3 * static_cast<size_t>(raster_row[x])];
-          for (int i = 0; i < 3; ++i) __builtin_prefetch(&mesh.positions_in_upper[k[i]]);
+          for (int i = 0; i < 3; ++i) __builtin_prefetch(&view_positions[k[i]]);
           __builtin_prefetch(&mesh.rgb[k[0]]);
         }
+        // In the raster's view frame, with the plane's forms set once per triangle: a
+        // triangle covers a few pixels of a row, which share them.
+        const float v = static_cast<float>(y) + 0.5f - rays.cy;
+        std::uint32_t last = DomeRaster::kNoTriangle;
+        bool usable = false;
+        PlaneForms pf;
+        std::uint32_t k[3] = {0, 0, 0};
+        Eigen::Vector2f g[3];
+        for (int x = scan.x0; x <= scan.x1; ++x) {
+          const std::uint32_t tri = raster_row[x];
+          // Most pixels of a view do not see the mesh.
+          if (tri == DomeRaster::kNoTriangle) continue;
+          if (tri != last) {
+            last = tri;
+            for (int i = 0; i < 3; ++i) {
+              k[i] = mesh.indices[3 * static_cast<size_t>(tri) + i];
+              g[i] = grid_of(k[i]);
+            }
+            usable = pf.Set(view_positions[k[0]], view_positions[k[1]], view_positions[k[2]], rays.pinhole, rays.focal,
+                            rays.mpp);
+          }
+          if (!usable) continue;
+          const float u = static_cast<float>(x) + 0.5f - rays.cx;
+          const float den = pf.d[0] * u + pf.d[1] * v + pf.d[2];
+          if (den == 0.0f) continue;  // the ray runs along the plane
+          const float n1 = pf.f1[0] * u + pf.f1[1] * v + pf.f1[2];
+          const float n2 = pf.f2[0] * u + pf.f2[1] * v + pf.f2[2];
+          const float nt = pf.ft[0] * u + pf.ft[1] * v + pf.ft[2];
+          const float inv = 1.0f / den;
+          const float b1 = n1 * inv, b2 = n2 * inv;
+          const float t = nt * inv * (rays.pinhole ? std::sqrt(u * u + v * v + rays.focal * rays.focal) : 1.0f);
+          float db[2][2];
+          bool have_db = need_grid;
+          for (int axis = 0; axis < 2 && have_db; ++axis) {
+            const float dn = den + pf.d[axis];
+            const float inv_n = dn != 0.0f ? 1.0f / dn : 0.0f;
+            have_db = (nt + pf.ft[axis]) * inv_n > 0.0f;  // the neighbour's crossing is in front
+            db[axis][0] = (n1 + pf.f1[axis]) * inv_n - b1;
+            db[axis][1] = (n2 + pf.f2[axis]) * inv_n - b2;
+          }
+          local_any |= shade(x, y, k, g, b1, b2, t, have_db, db);
+        }
+        continue;
       }
       for (int x = scan.x0; x <= scan.x1; ++x) {
-        // Most pixels of a view do not see the mesh: look the triangle up before any ray.
-        if (raster_row && raster_row[x] == DomeRaster::kNoTriangle) continue;
         Eigen::Vector3f o, d;
         rays.Ray(x, y, &o, &d);
         const Eigen::Vector3f om = mesh_from_upper * o, dm = mesh_rot * d;
-        std::uint32_t k[3];
-        if (raster_row) {
-          const size_t tri = raster_row[x];
-          for (int i = 0; i < 3; ++i) k[i] = mesh.indices[3 * tri + i];
-        } else {
-          RTCRayHit rh;
-          rh.ray.org_x = om.x(); rh.ray.org_y = om.y(); rh.ray.org_z = om.z();
-          rh.ray.dir_x = dm.x(); rh.ray.dir_y = dm.y(); rh.ray.dir_z = dm.z();
-          rh.ray.tnear = 0.0f;
-          rh.ray.tfar = std::numeric_limits<float>::infinity();
-          rh.ray.time = 0.0f;
-          rh.ray.mask = 0xFFFFFFFF;
-          rh.ray.id = 0;
-          rh.ray.flags = 0;
-          rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-          rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
-          RTCIntersectContext context;
-          rtcInitIntersectContext(&context);
-          rtcIntersect1(depth.scene(), &context, &rh);
-          if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) continue;
-          const auto tri = depth.geometry->Triangle(rh.hit.primID);
-          for (int i = 0; i < 3; ++i) k[i] = tri[i];
-        }
+        RTCRayHit rh;
+        rh.ray.org_x = om.x(); rh.ray.org_y = om.y(); rh.ray.org_z = om.z();
+        rh.ray.dir_x = dm.x(); rh.ray.dir_y = dm.y(); rh.ray.dir_z = dm.z();
+        rh.ray.tnear = 0.0f;
+        rh.ray.tfar = std::numeric_limits<float>::infinity();
+        rh.ray.time = 0.0f;
+        rh.ray.mask = 0xFFFFFFFF;
+        rh.ray.id = 0;
+        rh.ray.flags = 0;
+        rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+        RTCIntersectContext context;
+        rtcInitIntersectContext(&context);
+        rtcIntersect1(depth.scene(), &context, &rh);
+        if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) continue;
+        const auto tri = depth.geometry->Triangle(rh.hit.primID);
+        const std::uint32_t k[3] = {tri[0], tri[1], tri[2]};
         const Eigen::Vector3f& p0 = mesh.positions_in_upper[k[0]];
         const Eigen::Vector3f& p1 = mesh.positions_in_upper[k[1]];
         const Eigen::Vector3f& p2 = mesh.positions_in_upper[k[2]];
         float t, b1, b2;
         if (!CrossPlane(p0, p1, p2, om, dm, &t, &b1, &b2)) continue;
-        // The raster and Embree may report a triangle for a pixel whose centre lies a hair
-        // outside it (shared edges, float rounding): clamp into the triangle.
-        b1 = std::clamp(b1, 0.0f, 1.0f);
-        b2 = std::clamp(b2, 0.0f, 1.0f - b1);
-        const float w[3] = {1.0f - b1 - b2, b1, b2};
-        t = std::max(0.0f, t);
-
-        Eigen::Vector3f colour(0.0f, 0.0f, 0.0f);
-        float alpha = 0.0f;
-        if (layers & kDepthSurface) {
-          for (int i = 0; i < 3; ++i) {
-            const auto& c = mesh.rgb[k[i]];
-            colour += w[i] * Eigen::Vector3f(c[0], c[1], c[2]);
-          }
-          alpha = 1.0f;
+        const Eigen::Vector2f g[3] = {grid_of(k[0]), grid_of(k[1]), grid_of(k[2])};
+        // The neighbours' rays from this one's: a pinhole's direction through pixel (u, v) is
+        // M (u, v, f) / |(u, v, f)|, and the plane crossing's coordinates do not depend on the
+        // direction's length; an orthographic ray moves its origin.
+        float db[2][2];
+        bool have_db = need_grid;
+        const float inv_len =
+            rays.pinhole ? 1.0f / std::sqrt(Eigen::Vector3f(x + 0.5f - rays.cx, y + 0.5f - rays.cy, rays.focal).squaredNorm())
+                         : 0.0f;
+        for (int axis = 0; axis < 2 && have_db; ++axis) {
+          const Eigen::Vector3f& step = pixel_step_in_mesh[axis];
+          const Eigen::Vector3f on = rays.pinhole ? om : Eigen::Vector3f(om + step);
+          const Eigen::Vector3f dn = rays.pinhole ? Eigen::Vector3f(dm + inv_len * step) : dm;
+          float tn = 0.0f, c1 = 0.0f, c2 = 0.0f;
+          have_db = CrossPlane(p0, p1, p2, on, dn, &tn, &c1, &c2) && tn > 0.0f;
+          db[axis][0] = c1 - b1;
+          db[axis][1] = c2 - b2;
         }
-        if (need_grid) {
-          // Grid coordinates (vertex column, row) at this pixel and at its right and lower
-          // neighbours, on this triangle's plane: their differences are the grid's scale in
-          // pixels here.
-          const Eigen::Vector2f g[3] = {{static_cast<float>(k[0] % cols), static_cast<float>(k[0] / cols)},
-                                        {static_cast<float>(k[1] % cols), static_cast<float>(k[1] / cols)},
-                                        {static_cast<float>(k[2] % cols), static_cast<float>(k[2] / cols)}};
-          auto grid_at = [&](float c1, float c2) { return (1.0f - c1 - c2) * g[0] + c1 * g[1] + c2 * g[2]; };
-          const Eigen::Vector2f here = grid_at(b1, b2);
-          Eigen::Matrix2f jac;  // d(grid) / d(pixel), columns x and y
-          bool have_jac = true;
-          // The neighbours' rays from this one's: a pinhole's direction through pixel
-          // (u, v) is M (u, v, f) / |(u, v, f)|, and the plane crossing's coordinates do not
-          // depend on the direction's length; an orthographic ray moves its origin.
-          const float inv_len = rays.pinhole ? 1.0f / std::sqrt(Eigen::Vector3f(x + 0.5f - rays.cx, y + 0.5f - rays.cy,
-                                                                                  rays.focal).squaredNorm())
-                                             : 0.0f;
-          for (int axis = 0; axis < 2 && have_jac; ++axis) {
-            const Eigen::Vector3f& step = pixel_step_in_mesh[axis];
-            const Eigen::Vector3f on = rays.pinhole ? om : Eigen::Vector3f(om + step);
-            const Eigen::Vector3f dn = rays.pinhole ? Eigen::Vector3f(dm + inv_len * step) : dm;
-            float tn, c1, c2;
-            have_jac = CrossPlane(p0, p1, p2, on, dn, &tn, &c1, &c2) && tn > 0.0f;
-            if (have_jac) jac.col(axis) = grid_at(c1, c2) - here;
-          }
-          if (have_jac && (layers & kDepthPoints)) {
-            const Eigen::Vector2f nearest(point_every * std::round(here.x() / point_every),
-                                          point_every * std::round(here.y() / point_every));
-            const float det = jac.determinant();
-            if (nearest.x() < static_cast<float>(cols) && nearest.y() < static_cast<float>(mesh.rows) &&
-                std::abs(det) > 1e-12f) {
-              const size_t kv = static_cast<size_t>(nearest.y()) * cols + static_cast<size_t>(nearest.x());
-              if (mesh.valid[kv]) {
-                const Eigen::Vector2f offset_px = jac.inverse() * (nearest - here);
-                const auto& c = mesh.rgb[kv];
-                Over(Eigen::Vector3f(c[0], c[1], c[2]), Coverage(offset_px.norm(), style.point_radius_px), &colour,
-                     &alpha);
-              }
-            }
-          }
-          if (have_jac && (layers & kDepthWireframe)) {
-            float cover = 0.0f;
-            for (int axis = 0; axis < 2; ++axis) {
-              const float v = here[axis];
-              const float off = std::abs(v - wire_every * std::round(v / wire_every));
-              const float rate = jac.row(axis).norm();  // grid units per pixel across the line
-              if (rate > 1e-9f) cover = std::max(cover, Coverage(off / rate, wire_half));
-            }
-            if (cover > 0.0f) {
-              const float h = w[0] * mesh.height_m[k[0]] + w[1] * mesh.height_m[k[1]] + w[2] * mesh.height_m[k[2]];
-              const auto c = HeightColour(h, style.height_range_m);
-              Over(Eigen::Vector3f(c[0], c[1], c[2]), cover, &colour, &alpha);
-            }
-          }
-        }
-        if (alpha <= 0.0f) continue;
-        const size_t pixel = static_cast<size_t>(y) * width_ + x;
-        // Rounded by adding a half and truncating (all values are >= 0): lround is a call.
-        std::uint32_t packed = static_cast<std::uint32_t>(std::min(1.0f, alpha) * 255.0f + 0.5f) << 24;
-        for (int ch = 0; ch < 3; ++ch) {
-          packed |= static_cast<std::uint32_t>(std::clamp(colour[ch], 0.0f, 255.0f) + 0.5f) << (8 * ch);
-        }
-        if ((packed >> 24) == 0) continue;
-        rgba_[pixel] = packed;
-        distance_[pixel] = t;
-        local_any = true;
+        local_any |= shade(x, y, k, g, b1, b2, t, have_db, db);
       }
     }
     if (local_any) any.store(true, std::memory_order_relaxed);

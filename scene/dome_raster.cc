@@ -25,6 +25,13 @@ constexpr std::uint32_t kOutsideNear = 1u << 0, kOutsideLeft = 1u << 1, kOutside
                         kOutsideTop = 1u << 3, kOutsideBottom = 1u << 4;
 constexpr std::uint32_t kOutsideBand = kOutsideLeft | kOutsideRight | kOutsideTop | kOutsideBottom;
 
+// std::lround of a fixed-point coordinate inside the guard band, inline: lround is a library
+// call, and every vertex of a dense mesh is snapped. A float plus a half is exact in double,
+// so truncating the sum rounds halves away from zero as lround does.
+inline std::int32_t RoundToFixed(float x) {
+  return static_cast<std::int32_t>(static_cast<double>(x) + (x < 0.0f ? -0.5 : 0.5));
+}
+
 }  // namespace
 
 DomeRaster::Projected DomeRaster::Project(const Eigen::Vector3f& p) const {
@@ -46,8 +53,8 @@ DomeRaster::Projected DomeRaster::Project(const Eigen::Vector3f& p) const {
               (q.v > height_ + g ? kOutsideBottom : 0u);
   // Fixed point holds only the guard band.
   if (q.outside == 0) {
-    q.x = static_cast<std::int32_t>(std::lround(q.u * kSubpixel));
-    q.y = static_cast<std::int32_t>(std::lround(q.v * kSubpixel));
+    q.x = RoundToFixed(q.u * kSubpixel);
+    q.y = RoundToFixed(q.v * kSubpixel);
   }
   return q;
 }
@@ -69,8 +76,8 @@ void DomeRaster::AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, bo
     q[i] = Project(p[i]);
     // A clipped piece's corners lie on the guard band's planes, where rounding may put them a
     // hair outside: snap them all the same.
-    q[i].x = static_cast<std::int32_t>(std::lround(q[i].u * kSubpixel));
-    q[i].y = static_cast<std::int32_t>(std::lround(q[i].v * kSubpixel));
+    q[i].x = RoundToFixed(q[i].u * kSubpixel);
+    q[i].y = RoundToFixed(q[i].v * kSubpixel);
   }
   const Projected* c[3] = {&q[0], &q[1], &q[2]};
   AddProjected(c, triangle, front_only, out);

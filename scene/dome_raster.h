@@ -46,6 +46,9 @@ class DomeRaster {
   // Per pixel (row-major): the nearest dome triangle whose surface covers the pixel's centre,
   // or kNoTriangle.
   const std::vector<std::uint32_t>& triangles() const { return triangle_; }
+  // The last Draw's vertices in the view frame (x right, y down, z along the view), in the
+  // mesh's order: what a caller shading the drawn pixels intersects their rays with.
+  const std::vector<Eigen::Vector3f>& view_positions() const { return view_positions_; }
   std::uint32_t TriangleAt(int x, int y) const { return triangle_[static_cast<size_t>(y) * width_ + x]; }
   // The pixels the last Draw can have given a triangle: columns x0..x1 and rows y0..y1,
   // inclusive (empty when x0 > x1). Every pixel outside is kNoTriangle, so a caller that only
