@@ -262,6 +262,16 @@ void DomeRaster::ScanBand(int band) {
     // A wide triangle leaves much of its box empty: its rows are cut to the pixels inside all
     // three edges first, and only the depth test runs per pixel.
     const bool spans = !reference_scan_ && s.x1 - s.x0 + 1 >= kSpanMinWidth;
+#if defined(__SSE4_1__)
+    // A narrow triangle whose corners lie within 2^14 (1/256 px) of each other keeps its edge
+    // functions below 2^30 over its box: they fit 32-bit lanes. Its rows are read and written
+    // in whole vectors, so the last must end inside the view's row (lanes past the box keep
+    // their values: the band's rows are this thread's alone).
+    const bool narrow32 =
+        !spans && !reference_scan_ && s.x0 + ((s.x1 - s.x0 + 4) & ~3) <= width_ &&
+        std::max({s.x[0], s.x[1], s.x[2]}) - std::min({s.x[0], s.x[1], s.x[2]}) <= (1 << 14) &&
+        std::max({s.y[0], s.y[1], s.y[2]}) - std::min({s.y[0], s.y[1], s.y[2]}) <= (1 << 14);
+#endif
     for (int y = y0; y <= y1; ++y) {
       const float row_depth = s.depth_b * (y + 0.5f) + s.depth_c;
       std::uint32_t* tri = triangle_.data() + static_cast<size_t>(y) * width_;
@@ -307,6 +317,39 @@ void DomeRaster::ScanBand(int band) {
         }
         continue;
       }
+#if defined(__SSE4_1__)
+      if (narrow32) {
+        // Four pixels at a time (the tests and float operations of the loop below): the
+        // triangles of a dense mesh seen from near, a few pixels across, are most of what
+        // takes this path, and a branch-free pixel loop spends its time on one pixel's tests.
+        const __m128 da = _mm_set1_ps(s.depth_a), rd = _mm_set1_ps(row_depth), half = _mm_set1_ps(0.5f);
+        const __m128i id = _mm_set1_epi32(static_cast<int>(s.triangle));
+        const __m128i lanes = _mm_setr_epi32(0, 1, 2, 3), zero = _mm_setzero_si128();
+        __m128i e[3], step4[3];
+        for (int i = 0; i < 3; ++i) {
+          const __m128i sx = _mm_set1_epi32(static_cast<std::int32_t>(step_x[i]));
+          e[i] = _mm_add_epi32(_mm_set1_epi32(static_cast<std::int32_t>(e_row[i])), _mm_mullo_epi32(lanes, sx));
+          step4[i] = _mm_slli_epi32(sx, 2);
+        }
+        for (int x = s.x0; x <= s.x1; x += 4) {
+          // Lanes past the box need no mask: no pixel centre outside it is inside all edges.
+          const __m128i xs = _mm_add_epi32(_mm_set1_epi32(x), lanes);
+          __m128i in = _mm_cmpgt_epi32(e[0], zero);
+          for (int i = 0; i < 3; ++i) {
+            if (i > 0) in = _mm_and_si128(in, _mm_cmpgt_epi32(e[i], zero));
+            e[i] = _mm_add_epi32(e[i], step4[i]);
+          }
+          const __m128 d = _mm_add_ps(_mm_mul_ps(da, _mm_add_ps(_mm_cvtepi32_ps(xs), half)), rd);
+          const __m128 n = _mm_loadu_ps(near + x);
+          const __m128 win = _mm_and_ps(_mm_castsi128_ps(in), _mm_cmpgt_ps(d, n));
+          _mm_storeu_ps(near + x, _mm_blendv_ps(n, d, win));
+          const __m128i t = _mm_loadu_si128(reinterpret_cast<const __m128i*>(tri + x));
+          _mm_storeu_si128(reinterpret_cast<__m128i*>(tri + x), _mm_blendv_epi8(t, id, _mm_castps_si128(win)));
+        }
+        for (int i = 0; i < 3; ++i) e_row[i] += step_y[i];
+        continue;
+      }
+#endif
       std::int64_t e0 = e_row[0], e1 = e_row[1], e2 = e_row[2];
       for (int x = s.x0; x <= s.x1; ++x) {
         // Without branches: most triangles are a pixel or two across, and whether a pixel is
