@@ -23,6 +23,11 @@ absl::Status WriteOCamCalib(const OCamModel& model, const std::filesystem::path&
 // OpenCV FileStorage YAML with `camera_matrix` (3x3), `dist_coeffs` (4 values) and `resolution`
 // (width, height), as cv::fisheye calibrations are commonly stored.
 absl::StatusOr<KannalaBrandtModel> ReadOpenCvFisheyeYaml(const std::filesystem::path& path);
+// Writes exactly what ReadOpenCvFisheyeYaml reads (OpenCV's pixel convention in
+// camera_matrix): reading it back gives the same model. An incomplete model (no focal length
+// or size) is InvalidArgument; a path that is a directory or cannot be written,
+// PermissionDenied.
+absl::Status WriteOpenCvFisheyeYaml(const KannalaBrandtModel& model, const std::filesystem::path& path);
 
 // Builds an OCam model that images `fov_deg` (full angle) into a circle of `circle_radius_px`
 // about the image centre (toolbox xc = height/2 - 0.5, yc = width/2 - 0.5; c = 1, d = e = 0),

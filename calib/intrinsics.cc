@@ -4,7 +4,6 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
-#include <system_error>
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
@@ -266,34 +265,6 @@ absl::StatusOr<IntrinsicsResult> CalibrateFisheyeIntrinsics(const CheckerboardSp
                                            " views used; 10 or more, spread over the whole image, are better"));
   }
   return result;
-}
-
-absl::Status WriteOpenCvFisheyeYaml(const KannalaBrandtModel& model, const std::filesystem::path& path) {
-  if (!(model.fx > 0.0 && model.fy > 0.0 && model.width > 0 && model.height > 0)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("refusing to write an incomplete fisheye model to '", path.string(), "'"));
-  }
-  std::error_code error;
-  if (std::filesystem::is_directory(path, error)) {
-    return absl::PermissionDeniedError(absl::StrCat("cannot write '", path.string(), "': it is a directory"));
-  }
-  // ReadOpenCvFisheyeYaml's layout; OpenCV's pixel convention (first pixel's centre at 0).
-  const cv::Matx33d camera(model.fx, 0.0, model.cx - 0.5, 0.0, model.fy, model.cy - 0.5, 0.0, 0.0, 1.0);
-  const cv::Mat dist = (cv::Mat_<double>(4, 1) << model.k[0], model.k[1], model.k[2], model.k[3]);
-  const cv::Mat resolution = (cv::Mat_<int>(2, 1) << model.width, model.height);
-  try {
-    cv::FileStorage storage(path.string(), cv::FileStorage::WRITE);
-    if (!storage.isOpened()) {
-      return absl::PermissionDeniedError(absl::StrCat("cannot open '", path.string(), "' for writing"));
-    }
-    storage << "camera_matrix" << cv::Mat(camera);
-    storage << "dist_coeffs" << dist;
-    storage << "resolution" << resolution;
-    storage.release();
-  } catch (const cv::Exception& e) {
-    return absl::PermissionDeniedError(absl::StrCat("cannot write '", path.string(), "': ", e.what()));
-  }
-  return absl::OkStatus();
 }
 
 }  // namespace excaview::calib

@@ -13,9 +13,7 @@
 //    dropped and the rest calibrated again, until no view exceeds it (at most max_rounds
 //    rounds). Fewer than min_views usable views, before or after rejection, is an error naming
 //    each view left out and why.
-//  - WriteOpenCvFisheyeYaml writes exactly what ReadOpenCvFisheyeYaml (calib/calib_io.h) reads:
-//    an OpenCV FileStorage YAML with camera_matrix (3x3, OpenCV's pixel convention), dist_coeffs
-//    (4x1) and resolution (width, height); reading it back gives the same model.
+//  The result is written with WriteOpenCvFisheyeYaml (calib/calib_io.h).
 #pragma once
 
 #include <filesystem>
@@ -89,9 +87,5 @@ struct IntrinsicsResult {
 absl::StatusOr<IntrinsicsResult> CalibrateFisheyeIntrinsics(const CheckerboardSpec& board, int width, int height,
                                                             const std::vector<IntrinsicsView>& views,
                                                             const IntrinsicsOptions& options = {});
-
-// Errors: PermissionDenied when the file cannot be written; InvalidArgument for a model without
-// a positive focal length or image size.
-absl::Status WriteOpenCvFisheyeYaml(const KannalaBrandtModel& model, const std::filesystem::path& path);
 
 }  // namespace excaview::calib
