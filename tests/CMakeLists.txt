@@ -23,6 +23,9 @@ excaview_test_suite(calib LIBS excaview_calib ${OpenCV_LIBS})
 excaview_test_suite(machine LIBS excaview_scene)
 excaview_test_suite(scene LIBS excaview_scene assimp::assimp)
 excaview_test_suite(sim LIBS excaview_sim)
+# The simulator tests that run the calibration program end to end find it where the build puts
+# it (they skip when it is not built, as in a build of the test suites alone).
+target_compile_definitions(sim_tests PRIVATE EXCAVIEW_CALIB_PROGRAM="$<TARGET_FILE:excaview-calib>")
 excaview_test_suite(server LIBS excaview_server excaview_sim)
 excaview_test_suite(tools LIBS excaview_view_orbit)
 

@@ -236,10 +236,9 @@ TEST_F(HandEyeSimTest, FewPosesWarnAndTooFewAreAnError) {
 }
 
 // The program end to end: images and a poses file on disk, the shipped 512 px simulated rig;
-// the rig it writes must hold the true mounting. The program is the one built next to this test.
+// the rig it writes must hold the true mounting. The program is the build's excaview-calib.
 TEST_F(HandEyeSimTest, CommandLineWritesTheCalibratedRig) {
-  const std::filesystem::path program =
-      std::filesystem::read_symlink("/proc/self/exe").parent_path().parent_path() / "tools" / "excaview-calib";
+  const std::filesystem::path program = EXCAVIEW_CALIB_PROGRAM;
   if (!std::filesystem::exists(program)) GTEST_SKIP() << program << " is not built";
   const std::filesystem::path dir = std::filesystem::temp_directory_path() /
                                     ("hand_eye_cli_" + std::to_string(::getpid()));
