@@ -59,8 +59,8 @@ class DomeRaster {
   };
   const PixelBounds& bounds() const { return bounds_; }
   // Sets every triangle up with its depth plane and scans its whole bounding box with the edge
-  // tests per pixel, as mid-sized ones always are: the reference that wide triangles' exact
-  // row spans and tiny triangles' splats must match (tests).
+  // tests one pixel at a time in 64 bits: the reference that wide triangles' exact row spans,
+  // narrow ones' four-pixel vectors and tiny ones' splats must match (tests).
   void set_reference_scan(bool on) { reference_scan_ = on; }
   // Memory held by its buffers (their capacity), bytes.
   size_t Bytes() const;
