@@ -26,8 +26,9 @@ constexpr std::uint32_t kOutsideNear = 1u << 0, kOutsideLeft = 1u << 1, kOutside
 constexpr std::uint32_t kOutsideBand = kOutsideLeft | kOutsideRight | kOutsideTop | kOutsideBottom;
 
 // std::lround of a fixed-point coordinate inside the guard band, inline: lround is a library
-// call, and every vertex of a dense mesh is snapped. A float plus a half is exact in double,
-// so truncating the sum rounds halves away from zero as lround does.
+// call, and every vertex of a dense mesh is snapped. In double a float plus a half is exact
+// (but for values under 2^-30, whose sum rounds to no other integer), so truncating the sum
+// rounds halves away from zero as lround does.
 inline std::int32_t RoundToFixed(float x) {
   return static_cast<std::int32_t>(static_cast<double>(x) + (x < 0.0f ? -0.5 : 0.5));
 }
