@@ -171,21 +171,13 @@ void RunMovingView(benchmark::State& state, const scene::Renderer& renderer, con
   }
 }
 
-// A moving viewer shading the dome from the frame's texture. cold:1 gives every frame a new
-// sensor frame whose texture nothing has blended yet (the worst case: one view per sensor
-// frame); cold:0 renders from one frame whose texture the first iteration blended (the cost
-// of each further view of the frame).
-void BM_RenderMovingTexture1280x720(benchmark::State& state) {
+// A moving viewer circling from `start`, shading the dome from the frame's texture. `cold`
+// gives every frame a new sensor frame whose texture nothing has blended yet (the worst case:
+// one view per sensor frame); otherwise it renders from one frame whose texture the first
+// iteration blended (the cost of each further view of the frame).
+void RunMovingTexture(benchmark::State& state, const scene::VirtualCamera& start, bool cold,
+                      const std::vector<cv::Mat>& images) {
   World& w = GetWorld();
-  const bool cold = state.range(0) != 0;
-  const bool birdseye = state.range(1) != 0;
-  // half_images:1 gives the cameras at half size, as the daemon decodes them with
-  // decode_scale 2: the blending then reads a quarter of the image memory.
-  std::vector<cv::Mat> images = w.images;
-  if (state.range(2) != 0) {
-    for (cv::Mat& img : images) cv::resize(img, img, cv::Size((img.cols + 1) / 2, (img.rows + 1) / 2), 0, 0, cv::INTER_AREA);
-  }
-  const auto start = *scene::ViewPreset(birdseye ? "birdseye" : "rear", 1280, 720);
   std::shared_ptr<const scene::FrameState> frame = *w.textured->PrepareFrame(w.angles, images);
   scene::RenderOptions options;
   options.dome = scene::DomeSampling::kTexture;
@@ -206,8 +198,31 @@ void BM_RenderMovingTexture1280x720(benchmark::State& state) {
   state.counters["tiles_blended"] = tiles;
   state.counters["texture_MB"] = tiles * scene::DomeTextureLayout::kTileSize * 4 / 1e6;
 }
+
+void BM_RenderMovingTexture1280x720(benchmark::State& state) {
+  World& w = GetWorld();
+  // half_images:1 gives the cameras at half size, as the daemon decodes them with
+  // decode_scale 2: the blending then reads a quarter of the image memory.
+  std::vector<cv::Mat> images = w.images;
+  if (state.range(2) != 0) {
+    for (cv::Mat& img : images) cv::resize(img, img, cv::Size((img.cols + 1) / 2, (img.rows + 1) / 2), 0, 0, cv::INTER_AREA);
+  }
+  RunMovingTexture(state, *scene::ViewPreset(state.range(1) != 0 ? "birdseye" : "rear", 1280, 720), state.range(0) != 0,
+                   images);
+}
 BENCHMARK(BM_RenderMovingTexture1280x720)->Args({0, 0, 0})->Args({1, 0, 0})->Args({0, 1, 0})->Args({1, 1, 0})
     ->Args({1, 0, 1})->ArgNames({"cold", "birdseye", "half_images"})->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// How the daemon's default path grows with output pixels: the moving rear view through the
+// texture at four sizes (16:9), on a frame already blended and on a new one.
+void BM_RenderMovingTextureBySize(benchmark::State& state) {
+  World& w = GetWorld();
+  const int width = static_cast<int>(state.range(0)), height = width * 9 / 16;
+  RunMovingTexture(state, *scene::ViewPreset("rear", width, height), state.range(1) != 0, w.images);
+  state.counters["megapixels"] = width * height / 1e6;
+}
+BENCHMARK(BM_RenderMovingTextureBySize)->ArgsProduct({{640, 1280, 1920, 2560}, {0, 1}})->ArgNames({"width", "cold"})
+    ->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
 void BM_RenderMovingView1280x720(benchmark::State& state) {
   World& w = GetWorld();
