@@ -221,6 +221,7 @@ TEST_F(IntrinsicsSim, ProgramWritesAFileThatReadsBackAsTheLens) {
   std::filesystem::create_directories(dir / "images");
   for (size_t i = 0; i < images_->size(); ++i) ASSERT_TRUE(cv::imwrite((dir / "images" / (*names_)[i]).string(), (*images_)[i]));
   const std::filesystem::path program = EXCAVIEW_CALIB_PROGRAM;
+  if (!std::filesystem::exists(program)) GTEST_SKIP() << program << " is not built";
   const std::string command = program.string() + " intrinsics --images " + (dir / "images").string() +
                               " --board 9x6 --square 0.06 --size 1024x1024 -o " + (dir / "lens.yaml").string() + " > " +
                               (dir / "report.json").string() + " 2> " + (dir / "progress.txt").string();
