@@ -1,12 +1,17 @@
 // Fidelity of arm removal against the simulator's ground truth (seed 000 §3.3.2).
 #include "sim/fidelity.h"
 
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <string>
 #include <thread>
+#include <vector>
 
+#include "scene/dome_texture.h"
 #include "scene/image_io.h"
+#include "scene/virtual_camera.h"
 
 #include <opencv2/imgproc.hpp>
 
@@ -363,6 +368,177 @@ TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
     EXPECT_EQ(cv::countNonZero(diff.reshape(1)), 0) << presets[i];
   }
   EXPECT_EQ((*concurrent)->texture[0]->tiles_filled(), (*alone)->texture[0]->tiles_filled());
+}
+
+// Where the dome's texture is cut or folded, a bug draws a line: a tile's border texels (each
+// tile keeps its own copy of its neighbours' first row and column), the wall's octant creases
+// (the octahedral map kinks there), a change of mip level, the ground's fine disc (its texels
+// start to grow) and the rim where the ground meets the wall. Along those lines the texture
+// must differ from the direct camera path no more than a few pixels away from them.
+TEST_F(FidelityTest, DomeTextureShowsNoSeams) {
+  auto textured = MakeTexturedRenderer();
+  ASSERT_NE(textured, nullptr);
+  auto frame = PrepareAt(*sim_, *textured, 7.5);
+  ASSERT_TRUE(frame.ok()) << frame.status();
+  const scene::DomeTextureLayout& layout = *textured->dome_texture();
+
+  // The views: top down at the ground's texel size (level 0 throughout), around the machine
+  // looking down at its foot (the ground at all levels), and out to the wall.
+  std::vector<scene::VirtualCamera> views;
+  for (const Eigen::Vector3d& centre : {Eigen::Vector3d(4.5, 1.0, 0.0), Eigen::Vector3d(-3.0, -3.5, 0.0)}) {
+    // Beside the machine (the ground under it is black in both), turned against the texture's
+    // grid: pixels on texel centres would sample the same camera point both ways.
+    scene::VirtualCamera top;
+    top.projection = scene::Projection::kOrthographic;
+    top.width = 480;
+    top.height = 270;
+    top.metres_per_pixel = 0.01;
+    const Eigen::Vector3d up(std::cos(0.3), std::sin(0.3), 0.0);
+    top.parent_from_view = scene::LookAt(centre + Eigen::Vector3d(0, 0, 10), centre, up);
+    views.push_back(top);
+  }
+  for (double azimuth_deg : {20.0, 135.0, 250.0}) {
+    const double a = azimuth_deg * M_PI / 180.0;
+    scene::VirtualCamera view;
+    view.width = 480;
+    view.height = 270;
+    view.horizontal_fov_deg = 80.0;
+    view.parent_from_view = scene::LookAt({9.0 * std::cos(a), 9.0 * std::sin(a), 5.0}, {0.0, 0.0, 1.0});
+    views.push_back(view);
+  }
+  {
+    // Out to the wall from above the cab, across the crease at azimuth 0 and the rim.
+    scene::VirtualCamera view;
+    view.width = 480;
+    view.height = 270;
+    view.horizontal_fov_deg = 90.0;
+    view.parent_from_view = scene::LookAt({0.0, 0.0, 4.0}, {10.0 * std::cos(0.5), 10.0 * std::sin(0.5), 1.5});
+    views.push_back(view);
+  }
+
+  // How the texture is sampled at each pixel: part, octant and mip level, from the pixel's ray
+  // and the analytic dome (as the renderer finds it).
+  struct Label {
+    int part = -1, octant = 0, level = 0, fine = 0;
+    bool operator==(const Label&) const = default;
+  };
+  int views_with_seams = 0;
+  for (size_t k = 0; k < views.size(); ++k) {
+    const scene::VirtualCamera& view = views[k];
+    scene::RenderOptions options{scene::RenderMode::kProposed, scene::ArmStyle::kHidden};
+    cv::Mat cameras, texture, diff, grey;
+    textured->Render(**frame, view, options, &cameras);
+    options.dome = scene::DomeSampling::kTexture;
+    textured->Render(**frame, view, options, &texture);
+    cv::absdiff(cameras, texture, diff);
+    cv::cvtColor(diff, grey, cv::COLOR_RGB2GRAY);
+
+    const int w = view.width, h = view.height;
+    std::vector<float> u(static_cast<size_t>(w) * h, NAN), v(u.size(), NAN);
+    std::vector<Label> labels(u.size());
+    for (int y = 0; y < h; ++y) {
+      for (int x = 0; x < w; ++x) {
+        Eigen::Vector3d o, d;
+        view.RayInView(x + 0.5, y + 0.5, &o, &d);
+        o = view.parent_from_view * o;
+        d = view.parent_from_view.linear() * d;
+        const size_t i = static_cast<size_t>(y) * w + x;
+        Label& l = labels[i];
+        Eigen::Vector3d p = o + d * (-o.z() / d.z());
+        if (d.z() < 0 && p.head<2>().norm() <= layout.ground_radius()) {
+          l.part = 0;
+          l.fine = p.head<2>().norm() < layout.fine_radius();
+          layout.GroundCoord(static_cast<float>(p.x()), static_cast<float>(p.y()), &u[i], &v[i]);
+        } else {
+          // The eye is inside the sphere: the far root.
+          const Eigen::Vector3d c(0, 0, layout.wall_centre_z());
+          const double b = d.dot(o - c), q = (o - c).squaredNorm() - layout.wall_radius() * layout.wall_radius();
+          if (b * b - q < 0) continue;
+          p = o + d * (-b + std::sqrt(b * b - q));
+          if (p.z() < 0) continue;
+          l.part = 1;
+          l.octant = (p.x() < 0) | (p.y() < 0) << 1;
+          layout.WallCoord(p.cast<float>(), &u[i], &v[i]);
+        }
+      }
+    }
+    // The level from the texel steps to the next pixels, by the renderer's rule (under 2
+    // texels per pixel level 0, under 4 level 1, else 2). Then, in texels of that level, where
+    // the sample lies in its tile: a bilinear sample at a position p in [31.5, 32) reads the
+    // tile's border texel (its copy of the next tile's first), one in [30.5, 31.5) only the
+    // tile's own.
+    cv::Mat border(h, w, CV_8U, cv::Scalar(0)), inside(h, w, CV_8U, cv::Scalar(0));
+    cv::Mat seam(h, w, CV_8U, cv::Scalar(0)), valid(h, w, CV_8U, cv::Scalar(0));
+    constexpr float kTile = scene::DomeTextureLayout::kTileTexels;
+    for (int y = 0; y + 1 < h; ++y) {
+      for (int x = 0; x + 1 < w; ++x) {
+        const size_t i = static_cast<size_t>(y) * w + x;
+        Label& l = labels[i];
+        if (l.part < 0) continue;
+        valid.at<std::uint8_t>(y, x) = 255;
+        float step2 = 0;
+        for (size_t j : {i + 1, i + static_cast<size_t>(w)}) {
+          const float du = u[j] - u[i], dv = v[j] - v[i];
+          if (labels[j].part == l.part) step2 = std::max(step2, du * du + dv * dv);
+        }
+        l.level = step2 < 4 ? 0 : step2 < 16 ? 1 : 2;
+        const float su = u[i] / static_cast<float>(1 << l.level), sv = v[i] / static_cast<float>(1 << l.level);
+        const float pu = su - kTile * std::floor(su / kTile), pv = sv - kTile * std::floor(sv / kTile);
+        if (pu >= kTile - 0.5f || pv >= kTile - 0.5f) {
+          border.at<std::uint8_t>(y, x) = 255;
+        } else if (pu >= kTile - 1.5f || pv >= kTile - 1.5f) {
+          inside.at<std::uint8_t>(y, x) = 255;
+        }
+      }
+    }
+    // The other seams: pixels whose right or lower neighbour is sampled otherwise (part,
+    // octant, level, fine disc), and the pixels next to them; the control there is the pixels
+    // 3 to 8 px from any such seam, the same scene around them.
+    for (int y = 0; y + 1 < h; ++y) {
+      for (int x = 0; x + 1 < w; ++x) {
+        const size_t i = static_cast<size_t>(y) * w + x;
+        if (labels[i].part >= 0 && (!(labels[i] == labels[i + 1]) || !(labels[i] == labels[i + w]))) {
+          seam.at<std::uint8_t>(y, x) = 255;
+        }
+      }
+    }
+    cv::dilate(seam, seam, cv::Mat::ones(3, 3, CV_8U));
+    cv::Mat distance;
+    cv::distanceTransform(~seam, distance, cv::DIST_L2, 3);
+    const cv::Mat near_seams = (distance >= 3) & (distance <= 8) & valid;
+    seam &= valid;
+
+    struct Measure {
+      double px, mean;
+    };
+    auto measure = [&](const cv::Mat& mask) {
+      return Measure{static_cast<double>(cv::countNonZero(mask)), cv::mean(grey, mask)[0]};
+    };
+    const Measure on_border = measure(border), in_tile = measure(inside);
+    const Measure on_seam = measure(seam), near = measure(near_seams);
+    std::printf("view %zu: texture vs cameras, mean difference: tile borders %.3f levels over %.0f px, next to them in "
+                "the tile %.3f over %.0f px; other seams %.3f over %.0f px, near them %.3f over %.0f px\n",
+                k, on_border.mean, on_border.px, in_tile.mean, in_tile.px, on_seam.mean, on_seam.px, near.mean, near.px);
+    if (const char* dir = std::getenv("EXCAVIEW_FIDELITY_DUMP")) {
+      const std::string prefix = std::string(dir) + "/seams_" + std::to_string(k);
+      cv::Mat marked = texture.clone();
+      marked.setTo(cv::Scalar(255, 0, 255), seam);
+      marked.setTo(cv::Scalar(0, 255, 255), border);
+      (void)scene::WriteImage(prefix + ".png", marked);
+    }
+    // Every view crosses tile borders; the other seams are compared where a view has them.
+    ASSERT_GT(on_border.px, 0.01 * w * h) << "view " << k;
+    ASSERT_GT(in_tile.px, 0.01 * w * h) << "view " << k;
+    // Measured: 0.88 - 1.16 times the difference beside them; with each tile's border copied
+    // from its own last texels instead of the next tile's first, 1.2 - 1.7 (in four views).
+    EXPECT_LT(on_border.mean, 1.25 * in_tile.mean + 0.02) << "view " << k;
+    if (on_seam.px > 1000 && near.px > 1000) {
+      ++views_with_seams;
+      // Measured: 0.72 - 1.13; with no texels beyond the ground's rim, 3.4 - 5.6 (in four).
+      EXPECT_LT(on_seam.mean, 1.3 * near.mean + 0.1) << "view " << k;
+    }
+  }
+  EXPECT_GE(views_with_seams, 4);
 }
 
 // A viewer's cache of dome hits and camera projections changes nothing but the speed: the
