@@ -14,6 +14,7 @@
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
 #include <opencv2/imgproc.hpp>
+#include <tbb/task_scheduler_observer.h>
 
 #include "absl/strings/str_cat.h"
 #include "server/log.h"
@@ -219,8 +220,25 @@ class Daemon::ViewService final : public v1::OperatorView::WithCallbackMethod_St
   Daemon* d_;
 };
 
-// Nice value of the viewers' render threads (the rest of the daemon runs at 0).
+// Nice value of the viewers' render threads, and of TBB's worker threads once they have
+// helped a render (the pipeline's own threads and the rest of the daemon run at 0).
 constexpr int kRenderNice = 5;
+
+// Lowers the priority of every TBB worker that joins the render thread's arena. A worker
+// serves any arena, the pipeline's too, and a thread cannot raise its priority again without
+// privileges, so the workers stay at kRenderNice for good: the pipeline decodes on its own
+// threads (Pipeline's JobThreads) and only its scene preparation uses the workers.
+class RenderWorkerNice final : public tbb::task_scheduler_observer {
+ public:
+  RenderWorkerNice() { observe(true); }
+  ~RenderWorkerNice() override { observe(false); }
+  void on_scheduler_entry(bool is_worker) override {
+    thread_local bool lowered = false;
+    if (!is_worker || lowered) return;
+    lowered = true;
+    setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), kRenderNice);
+  }
+};
 
 // One viewer's stream. gRPC's callback API calls the On* methods on its own threads; the
 // viewer's render thread renders and starts one write at a time. Finish() may come from any
@@ -307,6 +325,7 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
     // pipeline prepares, and with many viewers rendering flat out on few cores the pipeline
     // would otherwise get a share per thread and fall behind the sensors.
     setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), kRenderNice);
+    RenderWorkerNice workers_nice;
     std::optional<ResolvedView> view;
     scene::ViewCache cache;
     scene::JpegCodec codec;

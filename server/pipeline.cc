@@ -4,17 +4,69 @@
 
 #include <cstring>
 
-#include <tbb/parallel_for.h>
 
 #include "scene/image_io.h"
 #include "server/log.h"
 
 namespace excaview::server {
 
+JobThreads::JobThreads(int helpers) {
+  for (int i = 0; i < helpers; ++i) threads_.emplace_back([this] { Loop(); });
+}
+
+JobThreads::~JobThreads() {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    stop_ = true;
+  }
+  start_.notify_all();
+  for (std::thread& t : threads_) t.join();
+}
+
+void JobThreads::Drain() {
+  for (int k = next_.fetch_add(1); k < n_; k = next_.fetch_add(1)) (*job_)(k);
+}
+
+void JobThreads::Loop() {
+  std::uint64_t seen = 0;
+  while (true) {
+    {
+      std::unique_lock<std::mutex> lock(mu_);
+      start_.wait(lock, [&] { return stop_ || batch_ != seen; });
+      if (stop_) return;
+      seen = batch_;
+    }
+    Drain();
+    std::lock_guard<std::mutex> lock(mu_);
+    if (--running_ == 0) done_.notify_one();
+  }
+}
+
+void JobThreads::Run(int n, const std::function<void(int)>& job) {
+  if (n <= 0) return;
+  if (n == 1 || threads_.empty()) {
+    for (int k = 0; k < n; ++k) job(k);
+    return;
+  }
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    job_ = &job;
+    n_ = n;
+    next_.store(0);
+    running_ = static_cast<int>(threads_.size());
+    ++batch_;
+  }
+  start_.notify_all();
+  Drain();
+  std::unique_lock<std::mutex> lock(mu_);
+  done_.wait(lock, [&] { return running_ == 0; });
+  job_ = nullptr;
+}
+
 Pipeline::Pipeline(const scene::Renderer& renderer, SensorIngest& ingest, int decode_scale, double stale_after_s,
                    std::shared_ptr<scene::EmbreeDevice> device)
     : renderer_(renderer), decode_scale_(decode_scale), stale_us_(static_cast<std::int64_t>(stale_after_s * 1e6)),
-      ingest_(ingest) {
+      ingest_(ingest), jobs_(std::max(1, static_cast<int>(std::thread::hardware_concurrency())) - 1) {
   if (device && renderer.rig().rgbd) {
     auto updater = scene::DepthMeshUpdater::Create(device, renderer.machine(), *renderer.rig().rgbd);
     if (updater.ok()) {
@@ -99,23 +151,38 @@ void Pipeline::Run() {
 
 void Pipeline::Process(const std::shared_ptr<const SensorSnapshot>& snap, std::uint64_t* sequence) {
   const auto t0 = std::chrono::steady_clock::now();
-  // Decode only cameras whose JPEG changed since the last state, in parallel.
+  // Decode only cameras whose JPEG changed since the last state; a new depth frame becomes its
+  // mesh at the same time, on the pipeline's own threads.
   std::vector<int> todo;
   for (size_t c = 0; c < snap->cameras.size(); ++c) {
     if (snap->cameras[c].jpeg && snap->cameras[c].jpeg != decoded_from_[c]) todo.push_back(static_cast<int>(c));
   }
+  const bool new_depth = depth_ && snap->rgbd.depth_mm && snap->rgbd.depth_mm != depth_from_;
+  if (new_depth) depth_from_ = snap->rgbd.depth_mm;
   std::vector<absl::Status> errors(todo.size());
-  tbb::parallel_for(size_t{0}, todo.size(), [&](size_t k) {
-    thread_local scene::JpegCodec codec;
-    const int c = todo[k];
-    const std::string& jpeg = *snap->cameras[c].jpeg;
-    auto rgb = codec.Decode(reinterpret_cast<const std::uint8_t*>(jpeg.data()), jpeg.size(), decode_scale_);
-    if (!rgb.ok()) {
-      errors[k] = rgb.status();
+  std::vector<std::chrono::steady_clock::time_point> decoded_at(todo.size());
+  absl::Status depth_status;
+  double depth_ms = 0;
+  // The depth frame is job 0: one job among few, it would otherwise end the batch alone.
+  const int first_camera = new_depth ? 1 : 0;
+  jobs_.Run(first_camera + static_cast<int>(todo.size()), [&](int job) {
+    if (job < first_camera) {
+      const auto d0 = std::chrono::steady_clock::now();
+      depth_status = UpdateDepthMesh(*snap);
+      depth_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - d0).count();
       return;
     }
-    images_[c] = *std::move(rgb);
-    image_capture_[c] = snap->cameras[c].capture_unix_us;
+    thread_local scene::JpegCodec codec;
+    const int k = job - first_camera, c = todo[k];
+    const std::string& jpeg = *snap->cameras[c].jpeg;
+    auto rgb = codec.Decode(reinterpret_cast<const std::uint8_t*>(jpeg.data()), jpeg.size(), decode_scale_);
+    if (rgb.ok()) {
+      images_[c] = *std::move(rgb);
+      image_capture_[c] = snap->cameras[c].capture_unix_us;
+    } else {
+      errors[k] = rgb.status();
+    }
+    decoded_at[k] = std::chrono::steady_clock::now();
   });
   for (size_t k = 0; k < todo.size(); ++k) {
     const int c = todo[k];
@@ -126,8 +193,19 @@ void Pipeline::Process(const std::shared_ptr<const SensorSnapshot>& snap, std::u
                                            {"error", std::string(errors[k].message())}});
     }
   }
-  const auto t1 = std::chrono::steady_clock::now();
-  if (!todo.empty()) decode_.Add(std::chrono::duration<double, std::milli>(t1 - t0).count());
+  if (!todo.empty()) {
+    // Until the last camera's image was done.
+    const auto t1 = *std::max_element(decoded_at.begin(), decoded_at.end());
+    decode_.Add(std::chrono::duration<double, std::milli>(t1 - t0).count());
+  }
+  if (new_depth) {
+    if (depth_status.ok()) {
+      ++depth_sequence_;
+    } else {
+      Log(LogLevel::kWarning, "pipeline", {{"rgbd", depth_->sensor().id}, {"error", std::string(depth_status.message())}});
+    }
+    depth_mesh_.Add(depth_ms);
+  }
 
   // cv::Mat headers share pixels: the frame keeps these buffers alive after images_ moves
   // on to newer decodes (Decode allocates fresh ones).
@@ -139,16 +217,6 @@ void Pipeline::Process(const std::shared_ptr<const SensorSnapshot>& snap, std::u
   }
   std::shared_ptr<const scene::DepthMeshFrame> depth_mesh;
   if (depth_) {
-    if (snap->rgbd.depth_mm && snap->rgbd.depth_mm != depth_from_) {
-      depth_from_ = snap->rgbd.depth_mm;
-      const auto d0 = std::chrono::steady_clock::now();
-      if (auto s = UpdateDepthMesh(*snap); s.ok()) {
-        ++depth_sequence_;
-      } else {
-        Log(LogLevel::kWarning, "pipeline", {{"rgbd", depth_->sensor().id}, {"error", std::string(s.message())}});
-      }
-      depth_mesh_.Add(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - d0).count());
-    }
     // The machine's clock decides when the last good mesh is too old (the updater's rule).
     depth_mesh = depth_->Current(std::max(snap->joints_capture_unix_us, snap->rgbd.capture_unix_us));
   }

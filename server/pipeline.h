@@ -7,6 +7,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <thread>
@@ -35,6 +36,35 @@ struct PreparedState {
   // good one is older than the sensor's keep_s) and the number of meshes built so far.
   std::shared_ptr<const scene::DepthMeshFrame> depth_mesh;
   std::uint64_t depth_mesh_sequence = 0;
+};
+
+// A few threads of the pipeline's own that run one batch of jobs at a time with the calling
+// thread. Decoding runs here rather than on TBB's workers: those also render for the viewers,
+// and a worker busy in a render's tiles does not come over to a state's decodes in time, so
+// that under load the four cameras were decoded one after the other on the pipeline thread.
+class JobThreads {
+ public:
+  explicit JobThreads(int helpers);
+  ~JobThreads();
+  JobThreads(const JobThreads&) = delete;
+  JobThreads& operator=(const JobThreads&) = delete;
+  // Runs job(k) for every k in [0, n) on the helpers and the calling thread, each once, and
+  // returns when all have returned. One caller at a time.
+  void Run(int n, const std::function<void(int)>& job);
+  int helpers() const { return static_cast<int>(threads_.size()); }
+
+ private:
+  void Loop();
+  void Drain();
+  std::mutex mu_;
+  std::condition_variable start_, done_;
+  const std::function<void(int)>* job_ = nullptr;
+  int n_ = 0;
+  std::atomic<int> next_{0};
+  int running_ = 0;  // helpers still in the current batch
+  std::uint64_t batch_ = 0;
+  bool stop_ = false;
+  std::vector<std::thread> threads_;
 };
 
 class Pipeline {
@@ -71,6 +101,7 @@ class Pipeline {
   const std::int64_t stale_us_;
   SensorIngest& ingest_;
   std::thread thread_;
+  JobThreads jobs_;
   tbb::task_arena arena_{tbb::task_arena::automatic, 1, tbb::task_arena::priority::high};
   std::atomic<bool> stop_{false};
   mutable std::mutex mu_;

@@ -1,0 +1,69 @@
+// The pipeline's own threads: each batch's jobs run once each, on the helpers and the caller.
+#include "server/pipeline.h"
+
+#include <atomic>
+#include <chrono>
+#include <mutex>
+#include <set>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+namespace excaview::server {
+namespace {
+
+TEST(JobThreads, EveryJobRunsOnceInEveryBatch) {
+  JobThreads threads(3);
+  EXPECT_EQ(threads.helpers(), 3);
+  for (int batch = 0; batch < 200; ++batch) {
+    const int n = batch % 11;  // 0 and 1 too, which the caller runs alone
+    std::vector<std::atomic<int>> runs(static_cast<size_t>(n));
+    threads.Run(n, [&](int k) {
+      ASSERT_GE(k, 0);
+      ASSERT_LT(k, n);
+      // Jobs of different lengths, so that some are still running when others are done.
+      std::this_thread::sleep_for(std::chrono::microseconds(100 * (k % 3)));
+      runs[static_cast<size_t>(k)].fetch_add(1);
+    });
+    // Run returned: every job has finished, none runs twice.
+    for (int k = 0; k < n; ++k) ASSERT_EQ(runs[static_cast<size_t>(k)].load(), 1) << "batch " << batch << " job " << k;
+  }
+}
+
+TEST(JobThreads, TheCallerAndTheHelpersRunJobsAtOnce) {
+  JobThreads threads(1);
+  std::mutex mu;
+  std::set<std::thread::id> ran_on;
+  std::atomic<int> started{0};
+  bool overlapped = true;
+  threads.Run(2, [&](int) {
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      ran_on.insert(std::this_thread::get_id());
+    }
+    started.fetch_add(1);
+    // Each of the two jobs waits for the other to start: one thread alone would run them
+    // one after the other and time out here.
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    while (started.load() < 2 && std::chrono::steady_clock::now() < deadline) std::this_thread::yield();
+    if (started.load() < 2) overlapped = false;
+  });
+  EXPECT_TRUE(overlapped);
+  EXPECT_EQ(ran_on.size(), 2u);
+  EXPECT_EQ(ran_on.count(std::this_thread::get_id()), 1u);
+}
+
+TEST(JobThreads, WithoutHelpersTheCallerRunsEverything) {
+  JobThreads threads(0);
+  std::vector<int> order;
+  const std::thread::id caller = std::this_thread::get_id();
+  threads.Run(5, [&](int k) {
+    EXPECT_EQ(std::this_thread::get_id(), caller);
+    order.push_back(k);
+  });
+  EXPECT_EQ(order, (std::vector<int>{0, 1, 2, 3, 4}));
+}
+
+}  // namespace
+}  // namespace excaview::server
