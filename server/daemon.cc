@@ -330,6 +330,7 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
     scene::ViewCache cache;
     scene::JpegCodec codec;
     std::uint64_t rendered_state = 0;
+    double render_ms = 0;  // this view's recent render and encode time (an average)
     auto last_frame = std::chrono::steady_clock::time_point{};
     while (true) {
       bool view_changed = false;
@@ -365,10 +366,19 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
       }
       // Something new to show: a state, a view, or a second of silence (while stale the
       // picture is repeated so that clients see the flag).
-      std::shared_ptr<const PreparedState> state =
-          view_changed || now - last_frame > std::chrono::seconds(1)
-              ? d_->pipeline_->Latest()
-              : d_->pipeline_->WaitNewer(rendered_state, std::chrono::milliseconds(50));
+      std::shared_ptr<const PreparedState> state;
+      if (view_changed || now - last_frame > std::chrono::seconds(1)) {
+        const Pipeline::Outlook outlook = d_->pipeline_->LatestAndNext();
+        state = outlook.latest;
+        if (state) {
+          const auto wait = FramePacingWait(outlook.next, now, render_ms);
+          if (wait.count() > 0) {
+            if (auto newer = d_->pipeline_->WaitNewer(state->sequence, wait)) state = std::move(newer);
+          }
+        }
+      } else {
+        state = d_->pipeline_->WaitNewer(rendered_state, std::chrono::milliseconds(50));
+      }
       if (!state) {
         if (view_changed) {
           std::lock_guard<std::mutex> lock(mu_);
@@ -379,11 +389,14 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
       const std::uint64_t skipped = rendered_state != 0 && state->sequence > rendered_state + 1
                                         ? state->sequence - rendered_state - 1 : 0;
       v1::Frame frame;
+      const auto r0 = std::chrono::steady_clock::now();
       if (auto s = d_->RenderFrame(*state, *view, &cache, &codec, &frame); !s.ok()) {
         std::lock_guard<std::mutex> lock(mu_);
         FinishLocked(ToGrpc(s));
         return;
       }
+      const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - r0).count();
+      render_ms = render_ms > 0 ? 0.8 * render_ms + 0.2 * ms : ms;
       frame.set_sequence(++sequence_);
       const std::int64_t sent = NowUnixUs();
       frame.set_sent_unix_us(sent);

@@ -1,6 +1,7 @@
 #include "server/pipeline.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include <cstring>
 
@@ -63,6 +64,16 @@ void JobThreads::Run(int n, const std::function<void(int)>& job) {
   job_ = nullptr;
 }
 
+std::chrono::milliseconds FramePacingWait(std::optional<std::chrono::steady_clock::time_point> next,
+                                          std::chrono::steady_clock::time_point now, double render_ms) {
+  if (!next || render_ms <= 0) return std::chrono::milliseconds(0);
+  const double due_ms = std::chrono::duration<double, std::milli>(*next - now).count();
+  if (due_ms >= render_ms / 2) return std::chrono::milliseconds(0);
+  // At most 50 ms: a render thread notices shutdown or a finished stream within about that.
+  const double wait_ms = std::min(std::max(due_ms, 0.0) + render_ms / 4, 50.0);
+  return std::chrono::milliseconds(static_cast<std::int64_t>(std::ceil(wait_ms)));
+}
+
 Pipeline::Pipeline(const scene::Renderer& renderer, SensorIngest& ingest, int decode_scale, double stale_after_s,
                    std::shared_ptr<scene::EmbreeDevice> device)
     : renderer_(renderer), decode_scale_(decode_scale), stale_us_(static_cast<std::int64_t>(stale_after_s * 1e6)),
@@ -101,6 +112,16 @@ void Pipeline::Stop() {
 std::shared_ptr<const PreparedState> Pipeline::Latest() const {
   std::lock_guard<std::mutex> lock(mu_);
   return latest_;
+}
+
+Pipeline::Outlook Pipeline::LatestAndNext() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  Outlook out{latest_, std::nullopt};
+  if (busy_ && state_ms_ > 0) {
+    out.next = busy_since_ + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                 std::chrono::duration<double, std::milli>(state_ms_));
+  }
+  return out;
 }
 
 std::shared_ptr<const PreparedState> Pipeline::WaitNewer(std::uint64_t seen, std::chrono::milliseconds timeout) const {
@@ -142,10 +163,17 @@ void Pipeline::Run() {
     seen_version = snap->version;
     if (!snap->has_joints) continue;  // the arm's pose is needed before anything can be removed
 
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      busy_ = true;
+      busy_since_ = std::chrono::steady_clock::now();
+    }
     // Viewers' renders share the cores with this thread; in an arena of high priority the
-    // worker threads take this state's decoding and preparation first, so that the sensor
-    // rate holds however many viewers render.
+    // worker threads take this state's preparation first (the decoding runs on the
+    // pipeline's own threads), so that the sensor rate holds however many viewers render.
     arena_.execute([&] { Process(snap, &sequence); });
+    std::lock_guard<std::mutex> lock(mu_);
+    busy_ = false;  // also when the snapshot made no state
   }
 }
 
@@ -245,6 +273,9 @@ void Pipeline::Process(const std::shared_ptr<const SensorSnapshot>& snap, std::u
   {
     std::lock_guard<std::mutex> lock(mu_);
     latest_ = std::move(state);
+    busy_ = false;
+    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - busy_since_).count();
+    state_ms_ = state_ms_ > 0 ? 0.9 * state_ms_ + 0.1 * ms : ms;
   }
   published_.notify_all();
 }

@@ -10,6 +10,7 @@
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <thread>
 #include <vector>
 
@@ -67,6 +68,15 @@ class JobThreads {
   std::vector<std::thread> threads_;
 };
 
+// How long a viewer about to render the newest state should wait for the next one instead,
+// given when that is expected (Pipeline::LatestAndNext) and what this viewer's renders take
+// (0: not known yet); zero: render now. A state due in less than half a render is worth the
+// wait: rendering the one before it first would put off the new state's first frame by a
+// whole render. The wait runs to a quarter of a render past the expected time (the pipeline
+// may run late), at most 50 ms, and while it lasts the cores are the pipeline's.
+std::chrono::milliseconds FramePacingWait(std::optional<std::chrono::steady_clock::time_point> next,
+                                          std::chrono::steady_clock::time_point now, double render_ms);
+
 class Pipeline {
  public:
   // Camera images are decoded at 1/decode_scale of their size (1, 2 or 4). A camera whose
@@ -82,6 +92,13 @@ class Pipeline {
   void Stop();
 
   std::shared_ptr<const PreparedState> Latest() const;
+  // The newest state, and while the pipeline is making the next one, when that is expected:
+  // when it began plus what the recent states took (an average).
+  struct Outlook {
+    std::shared_ptr<const PreparedState> latest;
+    std::optional<std::chrono::steady_clock::time_point> next;
+  };
+  Outlook LatestAndNext() const;
   // Blocks until a state newer than `seen` exists, `timeout` passes or Stop() (then null).
   std::shared_ptr<const PreparedState> WaitNewer(std::uint64_t seen, std::chrono::milliseconds timeout) const;
 
@@ -107,6 +124,11 @@ class Pipeline {
   mutable std::mutex mu_;
   mutable std::condition_variable published_;
   std::shared_ptr<const PreparedState> latest_;
+  // Guarded by mu_: whether a snapshot is being made into a state, since when, and the
+  // average time from there to its state (exponential, over about the last ten).
+  bool busy_ = false;
+  std::chrono::steady_clock::time_point busy_since_;
+  double state_ms_ = 0;
   TimingWindow decode_, prepare_, depth_mesh_;
   std::atomic<std::uint64_t> superseded_{0};
 

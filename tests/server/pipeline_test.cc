@@ -1,4 +1,5 @@
-// The pipeline's own threads: each batch's jobs run once each, on the helpers and the caller.
+// The pipeline's own threads (each batch's jobs run once each, on the helpers and the caller)
+// and the rule by which a viewer waits for a state about to come.
 #include "server/pipeline.h"
 
 #include <atomic>
@@ -63,6 +64,25 @@ TEST(JobThreads, WithoutHelpersTheCallerRunsEverything) {
     order.push_back(k);
   });
   EXPECT_EQ(order, (std::vector<int>{0, 1, 2, 3, 4}));
+}
+
+TEST(FramePacingWait, WaitsOnlyForAStateDueWithinHalfARender) {
+  using std::chrono::milliseconds;
+  const auto now = std::chrono::steady_clock::now();
+  // Nothing coming, or this viewer's render time not known yet: render now.
+  EXPECT_EQ(FramePacingWait(std::nullopt, now, 30.0), milliseconds(0));
+  EXPECT_EQ(FramePacingWait(now + milliseconds(5), now, 0.0), milliseconds(0));
+  // Due in half a render or later: rendering the newest state first costs the next one less
+  // than waiting would.
+  EXPECT_EQ(FramePacingWait(now + milliseconds(15), now, 30.0), milliseconds(0));
+  EXPECT_EQ(FramePacingWait(now + milliseconds(40), now, 30.0), milliseconds(0));
+  // Sooner: until a quarter of a render past the time it is due.
+  EXPECT_EQ(FramePacingWait(now + milliseconds(5), now, 30.0), milliseconds(13));  // 5 + 7.5, up
+  EXPECT_EQ(FramePacingWait(now, now, 30.0), milliseconds(8));
+  // Already late: a quarter of a render more.
+  EXPECT_EQ(FramePacingWait(now - milliseconds(20), now, 30.0), milliseconds(8));
+  // Never more than 50 ms, whatever a huge view's renders take.
+  EXPECT_EQ(FramePacingWait(now + milliseconds(100), now, 400.0), milliseconds(50));
 }
 
 }  // namespace
