@@ -27,7 +27,8 @@
 // The texture resamples the cameras once more than the direct path does, and the analytic dome
 // is the polygon mesh's exact surface (they differ by the mesh's chord sag on the wall,
 // millimetres): tests/sim/ground_truth_test.cc and fidelity_test.cc measure what that costs
-// against the simulator.
+// against the simulator, and that the tiles' borders, the wall's octant creases, the change
+// of levels and the ground's rim draw no seams.
 #pragma once
 
 #include <atomic>

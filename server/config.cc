@@ -56,7 +56,7 @@ absl::StatusOr<DaemonOptions> ReadDaemonConfig(const std::filesystem::path& path
   }
   DaemonOptions options;
   if (root.IsNull()) return options;
-  if (auto s = CheckKeys(path, root, {"listen", "rig", "record", "limits", "stale_after_s", "decode_scale", "dome_sampling"}, "the config"); !s.ok()) return s;
+  if (auto s = CheckKeys(path, root, {"listen", "rig", "record", "limits", "stale_after_s", "decode_scale", "dome_sampling", "frame_pacing"}, "the config"); !s.ok()) return s;
   const std::filesystem::path dir = path.parent_path();
   std::string rig, record;
   if (auto s = Get(path, root, "listen", &options.listen); !s.ok()) return s;
@@ -64,6 +64,7 @@ absl::StatusOr<DaemonOptions> ReadDaemonConfig(const std::filesystem::path& path
   if (auto s = Get(path, root, "record", &record); !s.ok()) return s;
   if (auto s = Get(path, root, "stale_after_s", &options.stale_after_s); !s.ok()) return s;
   if (auto s = Get(path, root, "decode_scale", &options.decode_scale); !s.ok()) return s;
+  if (auto s = Get(path, root, "frame_pacing", &options.frame_pacing); !s.ok()) return s;
   if (options.decode_scale != 1 && options.decode_scale != 2 && options.decode_scale != 4) {
     return absl::InvalidArgumentError(absl::StrCat(Where(path, root["decode_scale"]), ": decode_scale must be 1, 2 or 4"));
   }

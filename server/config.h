@@ -13,6 +13,7 @@
 //   stale_after_s: 0.25             # a camera silent this long is reported stale
 //   decode_scale: 1                 # decode camera JPEGs at 1/1, 1/2 or 1/4 size
 //   dome_sampling: texture          # texture (shared per frame) or cameras (exact, per view)
+//   frame_pacing: true              # wait for a sensor state due within half a render
 #pragma once
 
 #include <filesystem>

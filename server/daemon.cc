@@ -370,7 +370,7 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
       if (view_changed || now - last_frame > std::chrono::seconds(1)) {
         const Pipeline::Outlook outlook = d_->pipeline_->LatestAndNext();
         state = outlook.latest;
-        if (state) {
+        if (state && d_->options_.frame_pacing) {
           const auto wait = FramePacingWait(outlook.next, now, render_ms);
           if (wait.count() > 0) {
             if (auto newer = d_->pipeline_->WaitNewer(state->sequence, wait)) state = std::move(newer);

@@ -25,6 +25,8 @@ printf 'decode_scale: 8\n' > "$tmp/scale.yaml"
 expect_rc 2 "scale.yaml:1: decode_scale must be 1, 2 or 4" "$server" --config "$tmp/scale.yaml"
 printf 'dome_sampling: mesh\n' > "$tmp/sampling.yaml"
 expect_rc 2 "sampling.yaml:1: dome_sampling must be texture or cameras, got 'mesh'" "$server" --config "$tmp/sampling.yaml"
+printf 'frame_pacing: sometimes\n' > "$tmp/pacing.yaml"
+expect_rc 2 "pacing.yaml:1: 'frame_pacing' has the wrong type" "$server" --config "$tmp/pacing.yaml"
 expect_rc 2 "--dome-sampling: texture or cameras, got 'pixels'" "$server" --rig "$rig" --dome-sampling pixels
 expect_rc 2 "unknown option '--colour'" "$server" --sim --colour red
 expect_rc 1 "cannot listen on 192.0.2.1:50999" "$server" --rig "$rig" --listen 192.0.2.1:50999
