@@ -64,10 +64,10 @@ absl::StatusOr<DaemonOptions> ReadDaemonConfig(const std::filesystem::path& path
   if (auto s = Get(path, root, "record", &record); !s.ok()) return s;
   if (auto s = Get(path, root, "stale_after_s", &options.stale_after_s); !s.ok()) return s;
   if (auto s = Get(path, root, "decode_scale", &options.decode_scale); !s.ok()) return s;
-  if (auto s = Get(path, root, "frame_pacing", &options.frame_pacing); !s.ok()) return s;
   if (options.decode_scale != 1 && options.decode_scale != 2 && options.decode_scale != 4) {
     return absl::InvalidArgumentError(absl::StrCat(Where(path, root["decode_scale"]), ": decode_scale must be 1, 2 or 4"));
   }
+  if (auto s = Get(path, root, "frame_pacing", &options.frame_pacing); !s.ok()) return s;
   std::string sampling;
   if (auto s = Get(path, root, "dome_sampling", &sampling); !s.ok()) return s;
   if (!sampling.empty()) {

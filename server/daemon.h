@@ -51,8 +51,9 @@ struct DaemonOptions {
   // the camera images per pixel (exact, one resampling fewer, every viewer pays for it).
   scene::DomeSampling dome_sampling = scene::DomeSampling::kTexture;
   // A moving viewer waits for a sensor state due within half a render instead of rendering
-  // the one before it (FramePacingWait): frames about 20 ms younger at the median for a few
-  // percent of a lone viewer's frame rate. Off: every viewer renders as fast as it can.
+  // the one before it (FramePacingWait): frames 15 - 21 ms younger at the median for 4 - 13 %
+  // of a lone viewer's frame rate (docs/PERFORMANCE.md). Off: every viewer renders as fast as
+  // it can.
   bool frame_pacing = true;
 };
 

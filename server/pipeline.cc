@@ -2,9 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
-
 #include <cstring>
-
 
 #include "scene/image_io.h"
 #include "server/log.h"
