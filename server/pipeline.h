@@ -40,9 +40,9 @@ struct PreparedState {
 };
 
 // A few threads of the pipeline's own that run one batch of jobs at a time with the calling
-// thread. Decoding runs here rather than on TBB's workers: those also render for the viewers,
-// and a worker busy in a render's tiles does not come over to a state's decodes in time, so
-// that under load the four cameras were decoded one after the other on the pipeline thread.
+// thread. Decoding runs here rather than on TBB's workers: those also render for the viewers
+// and run at the renders' nice value once they have (Daemon), while a state's decodes must
+// come first; these threads stay at the daemon's.
 class JobThreads {
  public:
   explicit JobThreads(int helpers);

@@ -493,9 +493,10 @@ TEST_F(FidelityTest, DomeTextureShowsNoSeams) {
     }
     // The other seams: pixels whose right or lower neighbour is sampled otherwise (part,
     // octant, level, fine disc), and the pixels next to them; the control there is the pixels
-    // 3 to 8 px from any such seam, the same scene around them.
-    for (int y = 0; y + 1 < h; ++y) {
-      for (int x = 0; x + 1 < w; ++x) {
+    // 3 to 8 px from any such seam, the same scene around them. (The last row and column have
+    // no level: their neighbours are not compared with them.)
+    for (int y = 0; y + 2 < h; ++y) {
+      for (int x = 0; x + 2 < w; ++x) {
         const size_t i = static_cast<size_t>(y) * w + x;
         if (labels[i].part >= 0 && (!(labels[i] == labels[i + 1]) || !(labels[i] == labels[i + w]))) {
           seam.at<std::uint8_t>(y, x) = 255;
@@ -534,7 +535,7 @@ TEST_F(FidelityTest, DomeTextureShowsNoSeams) {
     EXPECT_LT(on_border.mean, 1.25 * in_tile.mean + 0.02) << "view " << k;
     if (on_seam.px > 1000 && near.px > 1000) {
       ++views_with_seams;
-      // Measured: 0.72 - 1.13; with no texels beyond the ground's rim, 3.4 - 5.6 (in four).
+      // Measured: 0.57 - 1.13; with no texels beyond the ground's rim, 3.7 - 6.9 (in four).
       EXPECT_LT(on_seam.mean, 1.3 * near.mean + 0.1) << "view " << k;
     }
   }
