@@ -196,6 +196,54 @@ void DrawHeightLegend(float range_m, cv::Mat* rgb) {
   cv::putText(*rgb, "height", {x0, y0 - 6}, cv::FONT_HERSHEY_SIMPLEX, font, white, 1, cv::LINE_AA);
 }
 
+int DepthGridLevel(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh,
+                   float max_coarse_edge_px) {
+  const int levels = static_cast<int>(mesh.coarser.size());
+  if (!(max_coarse_edge_px > 0.0f) || levels == 0 || mesh.cols < 2 || mesh.rows < 2) return 0;
+  const bool pinhole = view.projection == Projection::kPinhole;
+  const float focal = pinhole ? static_cast<float>(view.FocalPx()) : 0.0f;
+  const float inv_mpp = pinhole ? 0.0f : static_cast<float>(1.0 / view.metres_per_pixel);
+  const float cx = 0.5f * view.width, cy = 0.5f * view.height;
+  constexpr float kNearM = 1e-3f;
+  auto project = [&](size_t k, Eigen::Vector2f* px) {
+    if (!mesh.valid[k]) return false;
+    const Eigen::Vector3f p = view_from_mesh * mesh.positions_in_upper[k];
+    if (!pinhole) {
+      *px = Eigen::Vector2f(p.x() * inv_mpp + cx, p.y() * inv_mpp + cy);
+      return true;
+    }
+    if (p.z() < kNearM) return false;
+    *px = Eigen::Vector2f(focal * p.x() / p.z() + cx, focal * p.y() / p.z() + cy);
+    return true;
+  };
+  // Every 8th vertex of the full grid each way that lands in the view, with its neighbours 8
+  // vertices right, down and along the quads' diagonal: the longest of those sides per step of
+  // the full grid. About 1 200 points for a 640 x 480 frame at step 2.
+  const int si = std::min(8, mesh.cols - 1), sj = std::min(8, mesh.rows - 1);
+  std::vector<float> sides;
+  sides.reserve(static_cast<size_t>(mesh.cols / si + 1) * (mesh.rows / sj + 1));
+  const size_t cols = static_cast<size_t>(mesh.cols);
+  for (int j = 0; j + sj < mesh.rows; j += sj) {
+    for (int i = 0; i + si < mesh.cols; i += si) {
+      const size_t k = static_cast<size_t>(j) * cols + i;
+      Eigen::Vector2f p0, p1;
+      if (!project(k, &p0) || p0.x() < 0.0f || p0.y() < 0.0f || p0.x() >= view.width || p0.y() >= view.height) continue;
+      float side = -1.0f;
+      if (project(k + si, &p1)) side = std::max(side, (p1 - p0).norm() / si);
+      if (project(k + sj * cols, &p1)) side = std::max(side, (p1 - p0).norm() / sj);
+      if (project(k + sj * cols + si, &p1)) side = std::max(side, (p1 - p0).norm() / std::max(si, sj));
+      if (side >= 0.0f) sides.push_back(side);
+    }
+  }
+  if (sides.empty()) return 0;  // too little of the mesh in view to tell: the full grid is safe
+  const size_t nth = std::min(sides.size() - 1, sides.size() * 9 / 10);
+  std::nth_element(sides.begin(), sides.begin() + static_cast<std::ptrdiff_t>(nth), sides.end());
+  const float side = sides[nth];
+  int level = 0;
+  while (level < levels && side * static_cast<float>(mesh.coarser[level].stride) <= max_coarse_edge_px) ++level;
+  return level;
+}
+
 bool DepthLayerImage::Key::Same(const Key& o) const {
   return frame == o.frame && capture_us == o.capture_us && upper_from_mesh == o.upper_from_mesh &&
          upper_from_view == o.upper_from_view && view.projection == o.view.projection && view.width == o.view.width &&
@@ -234,9 +282,20 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   }
   written_ = DomeRaster::PixelBounds();
   drawn_ = false;
+  level_ = 0;
   const DepthMesh& mesh = depth.mesh;
   const unsigned layers = style.layers & (kDepthSurface | kDepthWireframe | kDepthPoints);
   if (layers == 0 || mesh.triangle_count() == 0) return;
+  const Eigen::Isometry3f view_from_mesh = upper_from_view.inverse().cast<float>() * upper_from_mesh;
+  if (method == Method::kRaster) level_ = DepthGridLevel(mesh, view, view_from_mesh, style.max_coarse_edge_px);
+  // The grid drawn: its vertices' positions, colours and heights, and their place in the full
+  // grid (whose vertex columns and rows the wireframe and the dots count in).
+  const DepthMeshLevel* coarse = level_ > 0 ? &mesh.coarser[static_cast<size_t>(level_ - 1)] : nullptr;
+  const std::vector<Eigen::Vector3f>& positions = coarse ? coarse->positions_in_upper : mesh.positions_in_upper;
+  const std::vector<std::uint32_t>& indices = coarse ? coarse->indices : mesh.indices;
+  const std::array<std::uint8_t, 3>* vertex_rgb = coarse ? coarse->rgb.data() : mesh.rgb.data();
+  const float* vertex_height = coarse ? coarse->height_m.data() : mesh.height_m.data();
+  const std::uint32_t* full_vertex = coarse ? coarse->full_vertex.data() : nullptr;
 
   const PixelRays rays(view, upper_from_view);
   const Eigen::Isometry3f mesh_from_upper = upper_from_mesh.inverse();
@@ -253,7 +312,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   // The pixels to look at: for the raster only those it can have drawn, else the whole view.
   DomeRaster::PixelBounds scan{0, 0, width_ - 1, height_ - 1};
   if (method == Method::kRaster) {
-    raster.Draw(mesh.positions_in_upper, mesh.indices, view, upper_from_view.inverse().cast<float>() * upper_from_mesh);
+    raster.Draw(positions, indices, view, view_from_mesh);
     scan = raster.bounds();
     if (scan.empty()) return;
   }
@@ -283,7 +342,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
     float alpha = 0.0f;
     if (layers & kDepthSurface) {
       for (int i = 0; i < 3; ++i) {
-        const auto& c = mesh.rgb[k[i]];
+        const auto& c = vertex_rgb[k[i]];
         colour += w[i] * Eigen::Vector3f(c[0], c[1], c[2]);
       }
       alpha = 1.0f;
@@ -321,7 +380,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
           cover = std::max(cover, Coverage(off / std::sqrt(rate2), wire_half));
         }
         if (cover > 0.0f) {
-          const float h = w[0] * mesh.height_m[k[0]] + w[1] * mesh.height_m[k[1]] + w[2] * mesh.height_m[k[2]];
+          const float h = w[0] * vertex_height[k[0]] + w[1] * vertex_height[k[1]] + w[2] * vertex_height[k[2]];
           const auto c = HeightColour(h, style.height_range_m);
           Over(Eigen::Vector3f(c[0], c[1], c[2]), cover, &colour, &alpha);
         }
@@ -339,7 +398,8 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
     distance_[pixel] = t;
     return true;
   };
-  auto grid_of = [cols](std::uint32_t v) {
+  auto grid_of = [cols, full_vertex](std::uint32_t v) {
+    if (full_vertex) v = full_vertex[v];
     return Eigen::Vector2f(static_cast<float>(v % static_cast<std::uint32_t>(cols)),
                            static_cast<float>(v / static_cast<std::uint32_t>(cols)));
   };
@@ -354,13 +414,13 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
         // shaded: neighbouring pixels name scattered triangles of a 1.8 MB index list, and
         // perf annotate had put a fifth of this loop's samples on loading the first corner.
         for (int x = scan.x0; x <= scan.x1; ++x) {
-          if (raster_row[x] != DomeRaster::kNoTriangle) __builtin_prefetch(&mesh.indices[3 * static_cast<size_t>(raster_row[x])]);
+          if (raster_row[x] != DomeRaster::kNoTriangle) __builtin_prefetch(&indices[3 * static_cast<size_t>(raster_row[x])]);
         }
         for (int x = scan.x0; x <= scan.x1; ++x) {
           if (raster_row[x] == DomeRaster::kNoTriangle) continue;
-          const std::uint32_t* k = &mesh.indices[3 * static_cast<size_t>(raster_row[x])];
+          const std::uint32_t* k = &indices[3 * static_cast<size_t>(raster_row[x])];
           for (int i = 0; i < 3; ++i) __builtin_prefetch(&view_positions[k[i]]);
-          __builtin_prefetch(&mesh.rgb[k[0]]);
+          __builtin_prefetch(&vertex_rgb[k[0]]);
         }
         // In the raster's view frame, with the plane's forms set once per triangle: a
         // triangle covers a few pixels of a row, which share them.
@@ -377,7 +437,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
           if (tri != last) {
             last = tri;
             for (int i = 0; i < 3; ++i) {
-              k[i] = mesh.indices[3 * static_cast<size_t>(tri) + i];
+              k[i] = indices[3 * static_cast<size_t>(tri) + i];
               g[i] = grid_of(k[i]);
             }
             usable = pf.Set(view_positions[k[0]], view_positions[k[1]], view_positions[k[2]], rays.pinhole, rays.focal,

@@ -1,11 +1,133 @@
 #include "scene/depth_mesh.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 
 #include "absl/strings/str_cat.h"
 
 namespace excaview::scene {
+namespace {
+
+// The kept triangles of a `cols` x `rows` grid with depths `z` and returns `ok`, by the rules
+// in the header (`jump_rel` already times the grid's step in pixels): emit(a, b, c, slot).
+template <typename Emit>
+void ForEachKeptTriangle(int cols, int rows, const float* z, const std::uint8_t* ok, float jump_abs, float jump_rel,
+                         Emit emit) {
+  auto keep = [&](std::uint32_t a, std::uint32_t b, std::uint32_t c) {
+    if (!(ok[a] & ok[b] & ok[c])) return false;
+    const float lo = std::min({z[a], z[b], z[c]}), hi = std::max({z[a], z[b], z[c]});
+    return hi - lo <= jump_abs + jump_rel * lo;
+  };
+  const std::uint32_t row = static_cast<std::uint32_t>(cols);
+  std::uint32_t slot = 0;
+  for (int j = 0; j + 1 < rows; ++j) {
+    for (int i = 0; i + 1 < cols; ++i, slot += 2) {
+      const std::uint32_t a = static_cast<std::uint32_t>(j) * row + i, b = a + 1, c = a + row, d = c + 1;
+      if (keep(a, c, d)) emit(a, c, d, slot);
+      if (keep(a, d, b)) emit(a, d, b, slot + 1);
+    }
+  }
+}
+
+// ceil(2^20 / w) for w = 1..16: (n * kInverse[w]) >> 20 is n / w rounded down for every
+// n < 4 104, since the error n * (kInverse[w] / 2^20 - 1 / w) stays under 1 / 256 and n / w's
+// fraction under 15 / 16.
+constexpr std::uint32_t kInverse[17] = {0,      1048576, 524288, 349526, 262144, 209716, 174763, 149797, 131072,
+                                        116509, 104858,  95326,  87382,  80660,  74899,  69906,  65536};
+
+// The coarser grids of a built mesh (header comment): each from the one before it.
+// Not inlined: inlined into Build it made the compiler call out of line for the vertex loop's
+// Eigen products there, which doubled that loop's time.
+[[gnu::noinline]] void BuildCoarser(float jump_abs, float jump_rel_per_px, DepthMesh* mesh) {
+  struct Source {
+    int cols, rows, step_px;
+    const Eigen::Vector3f* positions;
+    const std::array<std::uint8_t, 3>* rgb;
+    const float* height;
+    const float* depth;
+    const std::uint8_t* valid;
+    const std::uint32_t* full_vertex;  // null: the full grid itself
+  };
+  Source src{mesh->cols,       mesh->rows,     mesh->step,           mesh->positions_in_upper.data(),
+             mesh->rgb.data(), mesh->height_m.data(), mesh->depth_m.data(), mesh->valid.data(), nullptr};
+  size_t levels = 0;
+  for (int l = 1; l <= DepthMesh::kMaxCoarser; ++l) {
+    // Every 2nd vertex, and the last one always, so that the grid covers what the full one
+    // does: its last step may be half as wide.
+    const int cols = src.cols / 2 + 1, rows = src.rows / 2 + 1;
+    if (src.cols < 2 || src.rows < 2 || (cols >= src.cols && rows >= src.rows)) break;
+    if (mesh->coarser.size() < static_cast<size_t>(l)) mesh->coarser.emplace_back();
+    DepthMeshLevel& out = mesh->coarser[l - 1];
+    out.stride = 1 << l;
+    out.cols = cols;
+    out.rows = rows;
+    const size_t n = static_cast<size_t>(cols) * rows;
+    out.positions_in_upper.resize(n);
+    out.rgb.resize(n);
+    out.height_m.resize(n);
+    out.depth_m.resize(n);
+    out.valid.resize(n);
+    out.full_vertex.resize(n);
+    // Which of the source's neighbours may share their colour: those without a depth jump to
+    // the vertex by the source grid's own rule.
+    const float jump_rel = jump_rel_per_px * static_cast<float>(src.step_px);
+    for (int j = 0; j < rows; ++j) {
+      for (int i = 0; i < cols; ++i) {
+        const size_t k = static_cast<size_t>(j) * cols + i;
+        const int si = std::min(2 * i, src.cols - 1), sj = std::min(2 * j, src.rows - 1);
+        const size_t s = static_cast<size_t>(sj) * src.cols + si;
+        out.positions_in_upper[k] = src.positions[s];
+        out.height_m[k] = src.height[s];
+        out.depth_m[k] = src.depth[s];
+        out.valid[k] = src.valid[s];
+        out.full_vertex[k] = src.full_vertex ? src.full_vertex[s] : static_cast<std::uint32_t>(s);
+        if (!src.valid[s]) {
+          out.rgb[k] = {0, 0, 0};
+          continue;
+        }
+        const float zc = src.depth[s];
+        int sum[3] = {0, 0, 0}, weight = 0;
+        const int x0 = std::max(0, si - 1), x1 = std::min(src.cols - 1, si + 1);
+        for (int y = std::max(0, sj - 1); y <= std::min(src.rows - 1, sj + 1); ++y) {
+          const int wy = y == sj ? 2 : 1;
+          const size_t row = static_cast<size_t>(y) * src.cols;
+          for (int x = x0; x <= x1; ++x) {
+            const size_t q = row + x;
+            const float zq = src.depth[q];
+            // Without branches: which neighbours join changes along a row unpredictably.
+            const bool joined = src.valid[q] && std::abs(zq - zc) <= jump_abs + jump_rel * std::min(zc, zq);
+            const int w = joined ? wy * (x == si ? 2 : 1) : 0;
+            for (int ch = 0; ch < 3; ++ch) sum[ch] += w * src.rgb[q][ch];
+            weight += w;
+          }
+        }
+        // Rounded (sum + weight / 2) / weight without a division (weight <= 16, sum <= 4080:
+        // exact, see kInverse).
+        for (int ch = 0; ch < 3; ++ch) {
+          out.rgb[k][ch] = static_cast<std::uint8_t>(((sum[ch] + weight / 2) * kInverse[weight]) >> 20);
+        }
+      }
+    }
+    const int step_px = src.step_px * 2;
+    out.indices.resize(6 * static_cast<size_t>(cols - 1) * (rows - 1));
+    std::uint32_t* tri = out.indices.data();
+    ForEachKeptTriangle(cols, rows, out.depth_m.data(), out.valid.data(), jump_abs,
+                        jump_rel_per_px * static_cast<float>(step_px),
+                        [&](std::uint32_t a, std::uint32_t b, std::uint32_t c, std::uint32_t) {
+                          tri[0] = a, tri[1] = b, tri[2] = c;
+                          tri += 3;
+                        });
+    out.indices.resize(static_cast<size_t>(tri - out.indices.data()));
+    ++levels;
+    src = Source{cols,           rows,           step_px,           out.positions_in_upper.data(), out.rgb.data(),
+                 out.height_m.data(), out.depth_m.data(), out.valid.data(), out.full_vertex.data()};
+  }
+  mesh->coarser.resize(levels);
+}
+
+}  // namespace
+
 
 size_t DepthMesh::valid_vertex_count() const {
   return static_cast<size_t>(std::count(valid.begin(), valid.end(), std::uint8_t{1}));
@@ -108,31 +230,14 @@ absl::Status DepthMeshBuilder::Build(const RgbdFrame& frame, const Eigen::Isomet
   std::uint32_t* out = mesh->indices.data();
   std::uint32_t* out_slot = mesh->triangle_slots.data();
   const float jump_abs = static_cast<float>(sensor_.mesh.jump_abs_m);
-  const float jump_rel = static_cast<float>(sensor_.mesh.jump_rel_per_px * step);
-  const float* z = mesh->depth_m.data();
-  const std::uint8_t* ok = mesh->valid.data();
-  auto keep = [&](std::uint32_t a, std::uint32_t b, std::uint32_t c) {
-    if (!(ok[a] & ok[b] & ok[c])) return false;
-    const float lo = std::min({z[a], z[b], z[c]}), hi = std::max({z[a], z[b], z[c]});
-    return hi - lo <= jump_abs + jump_rel * lo;
-  };
-  const std::uint32_t cols = static_cast<std::uint32_t>(cols_);
-  std::uint32_t slot = 0;
-  for (int j = 0; j + 1 < rows_; ++j) {
-    for (int i = 0; i + 1 < cols_; ++i, slot += 2) {
-      const std::uint32_t a = static_cast<std::uint32_t>(j) * cols + i, b = a + 1, c = a + cols, d = c + 1;
-      if (keep(a, c, d)) {
-        out[0] = a, out[1] = c, out[2] = d;
-        out += 3;
-        *out_slot++ = slot;
-      }
-      if (keep(a, d, b)) {
-        out[0] = a, out[1] = d, out[2] = b;
-        out += 3;
-        *out_slot++ = slot + 1;
-      }
-    }
-  }
+  const float jump_rel_per_px = static_cast<float>(sensor_.mesh.jump_rel_per_px);
+  ForEachKeptTriangle(cols_, rows_, mesh->depth_m.data(), mesh->valid.data(), jump_abs,
+                      jump_rel_per_px * static_cast<float>(step),
+                      [&](std::uint32_t a, std::uint32_t b, std::uint32_t c, std::uint32_t slot) {
+                        out[0] = a, out[1] = b, out[2] = c;
+                        out += 3;
+                        *out_slot++ = slot;
+                      });
   mesh->indices.resize(static_cast<size_t>(out - mesh->indices.data()));
   mesh->triangle_slots.resize(static_cast<size_t>(out_slot - mesh->triangle_slots.data()));
   if (mesh->indices.empty()) {
@@ -140,6 +245,7 @@ absl::Status DepthMeshBuilder::Build(const RgbdFrame& frame, const Eigen::Isomet
                                                    frame.capture_us,
                                                    " us has returns but no triangle without a depth jump or hole"));
   }
+  BuildCoarser(jump_abs, jump_rel_per_px, mesh);
   return absl::OkStatus();
 }
 

@@ -24,6 +24,18 @@
 //
 // Buffers. A DepthMesh keeps its vectors between frames: building into the same mesh with the
 // same sensor allocates nothing.
+//
+// Coarser grids. A view from afar sees the full grid's triangles smaller than its pixels: a
+// 640 x 480 frame at step 2 is 150 000 triangles, and the harness's orbit 13 m out sees them
+// on some 20 000 pixels. Drawing them costs per triangle, not per pixel, so the mesh also
+// carries the same frame on grids of every 2nd, 4th and 8th vertex (`coarser[l - 1]` takes
+// every 2^l-th), each built by the full grid's rules at its own spacing: its vertices are the
+// full grid's, kept where the full grid has a return; its triangles pass the same hole and
+// depth-jump tests with the step 2^l times as wide; its colours are the full grid's filtered
+// by a [1 2 1] tent per halving (over the neighbours without a depth jump to the vertex), so
+// a coarse triangle shows the average of what it stands for instead of one sample of it. Only
+// the raster draws them (DepthLayerImage picks the level per view); Embree, the export and
+// the dots keep the full grid.
 #pragma once
 
 #include <array>
@@ -40,6 +52,22 @@
 
 namespace excaview::scene {
 
+// One of DepthMesh's coarser grids (see the header comment).
+struct DepthMeshLevel {
+  int stride = 1;  // full-grid vertices from one of its vertices to the next
+  int cols = 0, rows = 0;
+  // Per vertex (cols * rows), as DepthMesh's, and where it sits in the full grid.
+  std::vector<Eigen::Vector3f> positions_in_upper;
+  std::vector<std::array<std::uint8_t, 3>> rgb;
+  std::vector<float> height_m;
+  std::vector<float> depth_m;
+  std::vector<std::uint8_t> valid;
+  std::vector<std::uint32_t> full_vertex;
+  std::vector<std::uint32_t> indices;  // kept triangles, 3 of its vertex indices each
+
+  size_t triangle_count() const { return indices.size() / 3; }
+};
+
 struct DepthMesh {
   int cols = 0;  // grid vertices per row
   int rows = 0;
@@ -55,6 +83,9 @@ struct DepthMesh {
   // Kept triangles, 3 vertex indices each, and each one's grid slot (see the header comment).
   std::vector<std::uint32_t> indices;
   std::vector<std::uint32_t> triangle_slots;
+  // Every 2nd, 4th, 8th vertex (fewer when the grid is too small to halve).
+  static constexpr int kMaxCoarser = 3;
+  std::vector<DepthMeshLevel> coarser;
 
   std::int64_t capture_us = 0;
   Eigen::Isometry3d upper_from_sensor = Eigen::Isometry3d::Identity();

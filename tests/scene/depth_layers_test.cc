@@ -253,6 +253,90 @@ TEST(DepthLayers, RasterAndTraceDrawTheSamePicture) {
   }
 }
 
+TEST(DepthLayers, GridLevelFollowsTheTrianglesSizeInTheView) {
+  Fixture f = FlatMesh(3000);
+  const DepthMesh& mesh = f.depth.mesh;
+  ASSERT_EQ(mesh.coarser.size(), 3u);
+  // The full grid's step is 2 px * 3 m / 457 px = 1.31 cm on the ground, its quads' diagonal
+  // 1.86 cm. Straight down through a pinhole of focal 554 px from height h that is 10.3 / h
+  // px; the raster takes the coarsest grid whose diagonal stays within 3 px.
+  auto pinhole_level = [&](double h, float max_px) {
+    VirtualCamera view;
+    view.width = 640;
+    view.height = 480;
+    view.horizontal_fov_deg = 60.0;
+    view.parent_from_view = LookAt(Eigen::Vector3d(0.0, 0.0, h), Eigen::Vector3d::Zero(), Eigen::Vector3d::UnitX());
+    return DepthGridLevel(mesh, view, view.parent_from_view.inverse().cast<float>(), max_px);
+  };
+  EXPECT_EQ(pinhole_level(2.0, 3.0f), 0);   // 5.1 px
+  EXPECT_EQ(pinhole_level(4.0, 3.0f), 0);   // 2.6 px, every 2nd vertex 5.1
+  EXPECT_EQ(pinhole_level(8.0, 3.0f), 1);   // 2.6 px every 2nd
+  EXPECT_EQ(pinhole_level(16.0, 3.0f), 2);  // 2.6 px every 4th
+  EXPECT_EQ(pinhole_level(32.0, 3.0f), 3);
+  EXPECT_EQ(pinhole_level(90.0, 3.0f), 3);  // there is no coarser grid
+  EXPECT_EQ(pinhole_level(8.0, 6.0f), 2);
+  EXPECT_EQ(pinhole_level(90.0, 0.0f), 0);  // 0: always the full grid
+  // Orthographic: 1.86 cm / mpp.
+  VirtualCamera top = TopView();
+  auto ortho_level = [&](double mpp) {
+    top.metres_per_pixel = mpp;
+    return DepthGridLevel(mesh, top, top.parent_from_view.inverse().cast<float>(), 3.0f);
+  };
+  EXPECT_EQ(ortho_level(0.01), 0);
+  EXPECT_EQ(ortho_level(0.02), 1);
+  EXPECT_EQ(ortho_level(0.04), 2);
+  // A mesh wholly outside the view: nothing to judge by, the full grid.
+  top.metres_per_pixel = 0.04;
+  top.parent_from_view = LookAt(Eigen::Vector3d(50.0, 0.0, 10.0), Eigen::Vector3d(50.0, 0.0, 0.0), Eigen::Vector3d::UnitX());
+  EXPECT_EQ(DepthGridLevel(mesh, top, top.parent_from_view.inverse().cast<float>(), 3.0f), 0);
+}
+
+TEST(DepthLayers, AFarViewDrawsACoarserGridOfTheSamePicture) {
+  Fixture f = FlatMesh(3000);
+  VirtualCamera oblique;
+  oblique.projection = Projection::kPinhole;
+  oblique.width = 480;
+  oblique.height = 270;
+  oblique.horizontal_fov_deg = 70.0;
+  oblique.parent_from_view = LookAt(Eigen::Vector3d(-5.0, -4.0, 3.0), Eigen::Vector3d(0.0, 0.0, 0.0));
+  for (const unsigned layers : {unsigned{kDepthSurface}, unsigned{kDepthWireframe}}) {
+    SCOPED_TRACE(layers == kDepthSurface ? "surface" : "wireframe");
+    DepthLayerStyle style;
+    style.layers = layers;
+    DepthLayerImage coarse, full;
+    coarse.Draw(f.depth, Eigen::Isometry3f::Identity(), oblique, oblique.parent_from_view, style,
+                DepthLayerImage::Method::kRaster);
+    style.max_coarse_edge_px = 0.0f;
+    full.Draw(f.depth, Eigen::Isometry3f::Identity(), oblique, oblique.parent_from_view, style,
+              DepthLayerImage::Method::kRaster);
+    EXPECT_GE(coarse.level(), 1);
+    EXPECT_EQ(full.level(), 0);
+    const Cover a = Measure(coarse), b = Measure(full);
+    RecordProperty(layers == kDepthSurface ? "surface_alpha_full" : "wire_alpha_full", std::to_string(b.alpha_px));
+    RecordProperty(layers == kDepthSurface ? "surface_alpha_coarse" : "wire_alpha_coarse", std::to_string(a.alpha_px));
+    // The same footprint, and for the wireframe the same lines: grid lines counted in the
+    // full grid's vertices, every 12 of them, whichever grid draws them.
+    EXPECT_NEAR(a.alpha_px, b.alpha_px, 0.03 * b.alpha_px);
+    if (layers != kDepthSurface) continue;
+    // The same colours where both draw: the colour image is smooth here, so what a coarser
+    // grid filters away is below a level.
+    double diff = 0.0;
+    int both = 0;
+    for (size_t p = 0; p < static_cast<size_t>(oblique.width) * oblique.height; ++p) {
+      const std::uint32_t x = coarse.rgba(p), y = full.rgba(p);
+      if ((x >> 24) != 255 || (y >> 24) != 255) continue;
+      ++both;
+      for (int ch = 0; ch < 3; ++ch) diff += std::abs(static_cast<int>((x >> (8 * ch)) & 0xFF) - static_cast<int>((y >> (8 * ch)) & 0xFF));
+      EXPECT_NEAR(coarse.distance(p), full.distance(p), 0.01f);
+    }
+    ASSERT_GT(both, 5000);
+    RecordProperty("mean_colour_difference", std::to_string(diff / (3.0 * both)));
+    std::printf("level %d alpha %.0f / %.0f, mean colour difference %.3f over %d px\n", coarse.level(), a.alpha_px,
+                b.alpha_px, diff / (3.0 * both), both);
+    EXPECT_LT(diff / (3.0 * both), 1.0);
+  }
+}
+
 TEST(DepthLayers, MeshPlacedByUpperFromMesh) {
   // A mesh kept from an earlier frame is drawn where the machine has turned it to.
   Fixture f = FlatMesh(3000);

@@ -198,6 +198,109 @@ TEST(DepthMesh, DecimationSamplesEveryStepPixels) {
   }
 }
 
+TEST(DepthMesh, CoarserGridsTakeEveryOtherVertexByTheSameRules) {
+  const RgbdSensor sensor = SmallSensor();  // 64 x 48 vertices
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder.ok());
+  RgbdFrame frame = PlaneFrame(sensor, 2000);
+  DepthMesh mesh;
+  ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &mesh).ok());
+  ASSERT_EQ(mesh.coarser.size(), 3u);
+  // Every 2nd vertex of the one before, and its last: columns 0, 2, ..., 62, 63 of the full
+  // grid, then 0, 4, ..., 60, 63, then 0, 8, ..., 56, 63.
+  const int dims[3][2] = {{33, 25}, {17, 13}, {9, 7}};
+  for (size_t l = 0; l < 3; ++l) {
+    const DepthMeshLevel& g = mesh.coarser[l];
+    SCOPED_TRACE(l + 1);
+    EXPECT_EQ(g.stride, 2 << l);
+    ASSERT_EQ(g.cols, dims[l][0]);
+    ASSERT_EQ(g.rows, dims[l][1]);
+    EXPECT_EQ(g.triangle_count(), 2u * (g.cols - 1) * (g.rows - 1));
+    for (int j = 0; j < g.rows; ++j) {
+      for (int i = 0; i < g.cols; ++i) {
+        const size_t k = static_cast<size_t>(j) * g.cols + i;
+        const size_t full = static_cast<size_t>(std::min(j * g.stride, 47)) * mesh.cols + std::min(i * g.stride, 63);
+        ASSERT_EQ(g.full_vertex[k], full);
+        ASSERT_EQ(g.positions_in_upper[k], mesh.positions_in_upper[full]);
+        ASSERT_EQ(g.height_m[k], mesh.height_m[full]);
+        ASSERT_EQ(g.valid[k], 1);
+      }
+    }
+    // Wound as the full grid: towards the sensor above.
+    const Eigen::Vector3f& a = g.positions_in_upper[g.indices[0]];
+    EXPECT_GT((g.positions_in_upper[g.indices[1]] - a).cross(g.positions_in_upper[g.indices[2]] - a).z(), 0.0f);
+  }
+  const size_t full_grid[3] = {2u * 32 * 24, 2u * 16 * 12, 2u * 8 * 6};
+  // A hole on a vertex of every 2nd (not every 4th) takes six of that grid's triangles; one
+  // between its vertices none.
+  frame.depth_mm.at<std::uint16_t>(10, 20) = 0;
+  frame.depth_mm.at<std::uint16_t>(11, 21) = 0;
+  ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.coarser[0].triangle_count(), full_grid[0] - 6);
+  EXPECT_EQ(mesh.coarser[0].valid[5 * 33 + 10], 0);
+  EXPECT_EQ(mesh.coarser[1].triangle_count(), full_grid[1]);
+  // A 0.5 m step between columns 39 and 40 cuts every grid between its vertices around it.
+  frame = PlaneFrame(sensor, 2000);
+  frame.depth_mm.colRange(40, 64).setTo(2500);
+  ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.coarser[0].triangle_count(), full_grid[0] - 2u * 24);
+  EXPECT_EQ(mesh.coarser[1].triangle_count(), full_grid[1] - 2u * 12);
+  EXPECT_EQ(mesh.coarser[2].triangle_count(), full_grid[2] - 2u * 6);
+  // The jump's relative part grows with the grid's step, as the depth between neighbours on
+  // a slanted surface does: 8 cm at 2 m exceeds the full grid's limit (5 cm + 1 % per pixel
+  // of 2 m = 7 cm) but not that of every 2nd vertex (9 cm).
+  frame.depth_mm.colRange(40, 64).setTo(2080);
+  ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &mesh).ok());
+  EXPECT_EQ(mesh.triangle_count(), 2u * 63 * 47 - 2u * 47);
+  EXPECT_EQ(mesh.coarser[0].triangle_count(), full_grid[0]);
+  // A grid too small to halve three times has fewer coarser ones.
+  const RgbdSensor small = SmallSensor(16);  // 4 x 3 vertices, then 3 x 2, 2 x 2
+  auto small_builder = DepthMeshBuilder::Create(small);
+  ASSERT_TRUE(small_builder.ok());
+  ASSERT_TRUE(small_builder->Build(PlaneFrame(small, 2000), kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &mesh)
+                  .ok());
+  ASSERT_EQ(mesh.coarser.size(), 2u);
+  EXPECT_EQ(mesh.coarser[1].cols, 2);
+  EXPECT_EQ(mesh.coarser[1].rows, 2);
+  EXPECT_EQ(mesh.coarser[1].triangle_count(), 2u);
+}
+
+TEST(DepthMesh, CoarserGridsFilterTheColoursWithinASurface) {
+  const RgbdSensor sensor = SmallSensor();
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder.ok());
+  // Stripes one pixel wide: sampling every 2nd vertex would see only the dark ones.
+  RgbdFrame frame = PlaneFrame(sensor, 2000);
+  for (int y = 0; y < 48; ++y)
+    for (int x = 0; x < 64; ++x) frame.rgb.at<cv::Vec3b>(y, x) = x % 2 ? cv::Vec3b(240, 0, 60) : cv::Vec3b(0, 0, 60);
+  DepthMesh mesh;
+  ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &mesh).ok());
+  for (const DepthMeshLevel& g : mesh.coarser) {
+    // Inside (a tent over the border is one-sided) every vertex averages to the stripes' mean.
+    for (int j = 1; j + 1 < g.rows; ++j) {
+      for (int i = 1; i + 1 < g.cols; ++i) {
+        const auto& c = g.rgb[static_cast<size_t>(j) * g.cols + i];
+        ASSERT_EQ(c[0], 120) << "stride " << g.stride << " at " << i << ", " << j;
+        ASSERT_EQ(c[2], 60);
+      }
+    }
+  }
+  // Across a depth jump colours do not mix: the bucket's edge keeps its colour over the
+  // ground. Columns from 40 on are 0.5 m farther, and blue.
+  frame = PlaneFrame(sensor, 2000);
+  frame.rgb.setTo(cv::Vec3b(250, 0, 0));
+  frame.depth_mm.colRange(40, 64).setTo(2500);
+  frame.rgb.colRange(40, 64).setTo(cv::Vec3b(0, 0, 250));
+  ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &mesh).ok());
+  for (const DepthMeshLevel& g : mesh.coarser) {
+    for (size_t k = 0; k < g.rgb.size(); ++k) {
+      const bool far = static_cast<int>(g.full_vertex[k] % mesh.cols) >= 40;
+      ASSERT_EQ(g.rgb[k], (far ? std::array<std::uint8_t, 3>{0, 0, 250} : std::array<std::uint8_t, 3>{250, 0, 0}))
+          << "stride " << g.stride << " vertex " << k;
+    }
+  }
+}
+
 TEST(DepthMesh, ReusesItsBuffers) {
   const RgbdSensor sensor = SmallSensor(2);
   auto builder = DepthMeshBuilder::Create(sensor);

@@ -139,11 +139,27 @@ TEST_F(DepthViewTest, EveryPathDrawsTheSameMesh) {
     scene::RenderOptions options;
     options.arm = arm;
     options.depth.layers = scene::kDefaultDepthLayers | scene::kDepthPoints;
+    // From this far the raster would draw a coarser grid (checked below): the three paths are
+    // held to each other on the full grid.
+    options.depth.max_coarse_edge_px = 0.0f;
     cv::Mat offline, moving, held;
     renderer_->Render(*f.state, view, options, &offline);  // no cache: the mesh traced
     scene::ViewCache cache;
     renderer_->Render(*f.state, view, options, &moving, &cache);  // first frame: rasterised
     renderer_->Render(*f.state, view, options, &held, &cache);    // held: from the view cache
+    EXPECT_EQ(cache.depth_layer.level(), 0);
+    // By default the raster draws every 2nd vertex here, which moves the wireframe's lines by
+    // under a pixel: 3.1 % (solid) and 3.8 % (hidden) of the view differ, where the full grid's
+    // paths differ on under 0.5 %. The pictures of the grids are compared in depth_layers_test.
+    {
+      scene::RenderOptions coarse = options;
+      coarse.depth.max_coarse_edge_px = scene::DepthLayerStyle().max_coarse_edge_px;
+      cv::Mat coarse_moving;
+      scene::ViewCache coarse_cache;
+      renderer_->Render(*f.state, view, coarse, &coarse_moving, &coarse_cache);
+      EXPECT_EQ(coarse_cache.depth_layer.level(), 1);
+      EXPECT_LT(differing(moving, coarse_moving), n / 20);
+    }
     cv::Mat no_mesh;
     options.depth.layers = 0;
     renderer_->Render(*f.state, view, options, &no_mesh);
