@@ -197,9 +197,9 @@ void DrawHeightLegend(float range_m, cv::Mat* rgb) {
 }
 
 int DepthGridLevel(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh,
-                   float max_coarse_edge_px) {
+                   float max_px) {
   const int levels = static_cast<int>(mesh.coarser.size());
-  if (!(max_coarse_edge_px > 0.0f) || levels == 0 || mesh.cols < 2 || mesh.rows < 2) return 0;
+  if (!(max_px > 0.0f) || levels == 0 || mesh.cols < 2 || mesh.rows < 2) return 0;
   const bool pinhole = view.projection == Projection::kPinhole;
   const float focal = pinhole ? static_cast<float>(view.FocalPx()) : 0.0f;
   const float inv_mpp = pinhole ? 0.0f : static_cast<float>(1.0 / view.metres_per_pixel);
@@ -240,7 +240,7 @@ int DepthGridLevel(const DepthMesh& mesh, const VirtualCamera& view, const Eigen
   std::nth_element(sides.begin(), sides.begin() + static_cast<std::ptrdiff_t>(nth), sides.end());
   const float side = sides[nth];
   int level = 0;
-  while (level < levels && side * static_cast<float>(mesh.coarser[level].stride) <= max_coarse_edge_px) ++level;
+  while (level < levels && side * static_cast<float>(mesh.coarser[level].stride) <= max_px) ++level;
   return level;
 }
 
@@ -287,7 +287,22 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   const unsigned layers = style.layers & (kDepthSurface | kDepthWireframe | kDepthPoints);
   if (layers == 0 || mesh.triangle_count() == 0) return;
   const Eigen::Isometry3f view_from_mesh = upper_from_view.inverse().cast<float>() * upper_from_mesh;
-  if (method == Method::kRaster) level_ = DepthGridLevel(mesh, view, view_from_mesh, style.max_coarse_edge_px);
+  colour_level_ = 0;
+  if (method == Method::kRaster) {
+    colour_level_ = DepthGridLevel(mesh, view, view_from_mesh, style.colour_grid_max_px);
+    level_ = std::max(colour_level_, DepthGridLevel(mesh, view, view_from_mesh, style.shape_grid_max_px));
+  }
+  // The surface's colours: the shape's own corners when both grids are one, else looked up
+  // in the colour grid at the point's place in the full grid (the last column and row of a
+  // coarser grid are nearer than a stride to the one before; the lookup takes them a stride
+  // apart, off by at most half a vertex along the mesh's edge).
+  const DepthMeshLevel* colour_grid = colour_level_ > 0 ? &mesh.coarser[static_cast<size_t>(colour_level_ - 1)] : nullptr;
+  const bool textured = level_ > colour_level_;
+  const int colour_cols = colour_grid ? colour_grid->cols : mesh.cols;
+  const int colour_rows = colour_grid ? colour_grid->rows : mesh.rows;
+  const float colour_per_full = colour_grid ? 1.0f / static_cast<float>(colour_grid->stride) : 1.0f;
+  const std::array<std::uint8_t, 3>* colour_rgb = colour_grid ? colour_grid->rgb.data() : mesh.rgb.data();
+  const std::uint8_t* colour_valid = colour_grid ? colour_grid->valid.data() : mesh.valid.data();
   // The grid drawn: its vertices' positions, colours and heights, and their place in the full
   // grid (whose vertex columns and rows the wireframe and the dots count in).
   const DepthMeshLevel* coarse = level_ > 0 ? &mesh.coarser[static_cast<size_t>(level_ - 1)] : nullptr;
@@ -341,9 +356,36 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
     Eigen::Vector3f colour(0.0f, 0.0f, 0.0f);
     float alpha = 0.0f;
     if (layers & kDepthSurface) {
-      for (int i = 0; i < 3; ++i) {
-        const auto& c = vertex_rgb[k[i]];
-        colour += w[i] * Eigen::Vector3f(c[0], c[1], c[2]);
+      bool done = false;
+      if (textured) {
+        // Bilinear over the colour grid's valid vertices around the point; none valid (a hole
+        // of the colour grid inside a triangle of the shape's): the corners' colours.
+        const Eigen::Vector2f here = (w[0] * g[0] + w[1] * g[1] + w[2] * g[2]) * colour_per_full;
+        const int i0 = std::min(static_cast<int>(here.x()), colour_cols - 2);
+        const int j0 = std::min(static_cast<int>(here.y()), colour_rows - 2);
+        const float ax = std::clamp(here.x() - i0, 0.0f, 1.0f), ay = std::clamp(here.y() - j0, 0.0f, 1.0f);
+        const size_t q = static_cast<size_t>(j0) * colour_cols + i0;
+        const size_t qs[4] = {q, q + 1, q + colour_cols, q + colour_cols + 1};
+        const float ws[4] = {(1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay};
+        float sum = 0.0f;
+        for (int i = 0; i < 4; ++i) {
+          if (!colour_valid[qs[i]]) continue;
+          const auto& c = colour_rgb[qs[i]];
+          colour += ws[i] * Eigen::Vector3f(c[0], c[1], c[2]);
+          sum += ws[i];
+        }
+        if (sum > 1e-3f) {
+          colour /= sum;
+          done = true;
+        } else {
+          colour.setZero();
+        }
+      }
+      if (!done) {
+        for (int i = 0; i < 3; ++i) {
+          const auto& c = vertex_rgb[k[i]];
+          colour += w[i] * Eigen::Vector3f(c[0], c[1], c[2]);
+        }
       }
       alpha = 1.0f;
     }

@@ -56,14 +56,21 @@ struct DepthLayerStyle {
   float wire_width_px = 1.5f;
   int point_every = 1;                    // a dot on every this many mesh vertices (both ways)
   float point_radius_px = 1.2f;
-  // The raster draws the coarsest of the mesh's grids (DepthMesh::coarser) whose triangles'
-  // longest sides are at most this many pixels in the view at 9 of 10 places sampled over the
-  // mesh's part in the view; 0: always the full grid. A mesh seen from afar is foreshortened
-  // into slivers, a pixel long and a fraction of one high, and costs per triangle, not per
-  // pixel: the harness's orbit and the rear preset draw every 2nd vertex (3.6 instead of 8.7
-  // ms), the front-high preset, closer, the full grid. The trace (offline) always draws the
-  // full grid.
-  float max_coarse_edge_px = 3.0f;
+  // Coarser grids (DepthMesh::coarser) for the raster, by the longest side of the grid's
+  // triangles in the view at 9 of 10 places sampled over the mesh's part in the view (0: the
+  // full grid). A mesh seen from afar is foreshortened into slivers a pixel or two long and a
+  // fraction of one high, and the raster pays per triangle, not per pixel.
+  //  - shape: the triangles drawn come from the coarsest grid whose sides stay within this;
+  //    at 8 px a silhouette or the rim of a hole keeps its outline (a pixel's error on one
+  //    side of a sliver), coarser grids begin to show steps.
+  //  - colour: the surface's colours come from the coarsest grid whose sides stay within
+  //    this (never coarser than the shape's), interpolated bilinearly at the point's place in
+  //    that grid, so a coarse triangle shows the colour image's detail down to a few pixels
+  //    instead of blending its three corners; a grid of coarser vertices is the full one's
+  //    colours filtered, so a view from afar does not alias the colour image.
+  // The trace (offline) always draws the full grid.
+  float shape_grid_max_px = 8.0f;
+  float colour_grid_max_px = 3.0f;
 
   bool operator==(const DepthLayerStyle&) const = default;
 };
@@ -100,8 +107,10 @@ class DepthLayerImage {
   float distance(size_t pixel) const { return distance_[pixel]; }
   // Every pixel outside these has coverage 0.
   const DomeRaster::PixelBounds& written() const { return written_; }
-  // The grid the last draw used: 0 the full one, l DepthMesh::coarser[l - 1].
+  // The grids the last draw used for its triangles and its colours: 0 the full one, l
+  // DepthMesh::coarser[l - 1].
   int level() const { return level_; }
+  int colour_level() const { return colour_level_; }
   // Memory it holds, bytes: its picture. The raster it draws with is shared scratch, one per
   // core for all views, held only while drawing.
   size_t Bytes() const { return rgba_.capacity() * sizeof(std::uint32_t) + distance_.capacity() * sizeof(float); }
@@ -122,16 +131,18 @@ class DepthLayerImage {
   int width_ = 0, height_ = 0;
   bool drawn_ = false;
   int level_ = 0;
+  int colour_level_ = 0;
   // Every pixel outside these is (0, +infinity): what the next draw has to clear.
   DomeRaster::PixelBounds written_;
   std::vector<std::uint32_t> rgba_;
   std::vector<float> distance_;
 };
 
-// Which grid of `mesh` a raster of `view` should draw by style.max_coarse_edge_px (0: the full
-// grid), with the mesh placed in the view frame (x right, y down, z ahead) by `view_from_mesh`.
+// The coarsest grid of `mesh` whose triangles' longest sides stay within `max_px` in `view`
+// at 9 of 10 sampled places (see DepthLayerStyle; 0: the full grid), with the mesh placed in
+// the view frame (x right, y down, z ahead) by `view_from_mesh`.
 int DepthGridLevel(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh,
-                   float max_coarse_edge_px);
+                   float max_px);
 
 // `rgba` (DepthLayerImage::rgba) over `behind`, in place.
 inline void CompositeDepthLayer(std::uint32_t rgba, std::uint8_t* behind) {

@@ -226,7 +226,8 @@ TEST(DepthLayers, RasterAndTraceDrawTheSamePicture) {
   oblique.parent_from_view = LookAt(Eigen::Vector3d(-4.0, -3.0, 2.5), Eigen::Vector3d(0.0, 0.0, -0.2));
   for (const VirtualCamera& view : {TopView(), oblique}) {
     DepthLayerImage raster, trace;
-    const DepthLayerStyle style;  // surface and wireframe
+    DepthLayerStyle style;  // surface and wireframe, on the full grid as the trace draws it
+    style.shape_grid_max_px = style.colour_grid_max_px = 0.0f;
     raster.Draw(f.depth, Eigen::Isometry3f::Identity(), view, view.parent_from_view, style, DepthLayerImage::Method::kRaster);
     trace.Draw(f.depth, Eigen::Isometry3f::Identity(), view, view.parent_from_view, style, DepthLayerImage::Method::kTrace);
     const size_t n = static_cast<size_t>(view.width) * view.height;
@@ -306,10 +307,12 @@ TEST(DepthLayers, AFarViewDrawsACoarserGridOfTheSamePicture) {
     DepthLayerImage coarse, full;
     coarse.Draw(f.depth, Eigen::Isometry3f::Identity(), oblique, oblique.parent_from_view, style,
                 DepthLayerImage::Method::kRaster);
-    style.max_coarse_edge_px = 0.0f;
+    style.shape_grid_max_px = style.colour_grid_max_px = 0.0f;
     full.Draw(f.depth, Eigen::Isometry3f::Identity(), oblique, oblique.parent_from_view, style,
               DepthLayerImage::Method::kRaster);
-    EXPECT_GE(coarse.level(), 1);
+    // Every 8th vertex for the triangles, every 4th for the colours, from this far.
+    EXPECT_EQ(coarse.level(), 3);
+    EXPECT_EQ(coarse.colour_level(), 2);
     EXPECT_EQ(full.level(), 0);
     const Cover a = Measure(coarse), b = Measure(full);
     RecordProperty(layers == kDepthSurface ? "surface_alpha_full" : "wire_alpha_full", std::to_string(b.alpha_px));
@@ -331,10 +334,54 @@ TEST(DepthLayers, AFarViewDrawsACoarserGridOfTheSamePicture) {
     }
     ASSERT_GT(both, 5000);
     RecordProperty("mean_colour_difference", std::to_string(diff / (3.0 * both)));
-    std::printf("level %d alpha %.0f / %.0f, mean colour difference %.3f over %d px\n", coarse.level(), a.alpha_px,
-                b.alpha_px, diff / (3.0 * both), both);
     EXPECT_LT(diff / (3.0 * both), 1.0);
   }
+}
+
+TEST(DepthLayers, CoarseTrianglesKeepTheColourGridsDetail) {
+  // Stripes 4 depth pixels wide (2 grid vertices at step 2), 1.3 px apart in the top view: a
+  // detail the full grid's colours hold and every 4th vertex's would average away.
+  Fixture f = FlatMesh(3000);
+  const RgbdSensor sensor;
+  RgbdFrame frame = PlaneFrame(sensor, 3000);
+  for (int y = 0; y < frame.rgb.rows; ++y)
+    for (int x = 0; x < frame.rgb.cols; ++x) frame.rgb.at<cv::Vec3b>(y, x) = (x / 4) % 2 ? cv::Vec3b(220, 180, 40) : cv::Vec3b(30, 60, 90);
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &f.depth.mesh).ok());
+  DepthLayerStyle style;
+  style.layers = kDepthSurface;
+  auto draw = [&](float shape_px, float colour_px, DepthLayerImage* image) {
+    style.shape_grid_max_px = shape_px;
+    style.colour_grid_max_px = colour_px;
+    DrawTop(f, style, image);
+  };
+  DepthLayerImage full, coarse, blended;
+  draw(0.0f, 0.0f, &full);
+  draw(DepthLayerStyle().shape_grid_max_px, DepthLayerStyle().colour_grid_max_px, &coarse);
+  draw(8.0f, 8.0f, &blended);  // the coarse triangles' own corners
+  EXPECT_EQ(coarse.level(), 2);
+  EXPECT_EQ(coarse.colour_level(), 0);
+  EXPECT_EQ(blended.level(), 2);
+  EXPECT_EQ(blended.colour_level(), 2);
+  auto mean_difference = [&](const DepthLayerImage& image) {
+    double diff = 0.0;
+    int both = 0;
+    for (size_t p = 0; p < static_cast<size_t>(image.width()) * image.height(); ++p) {
+      const std::uint32_t x = image.rgba(p), y = full.rgba(p);
+      if ((x >> 24) != 255 || (y >> 24) != 255) continue;
+      ++both;
+      for (int ch = 0; ch < 3; ++ch) diff += std::abs(static_cast<int>((x >> (8 * ch)) & 0xFF) - static_cast<int>((y >> (8 * ch)) & 0xFF));
+    }
+    EXPECT_GT(both, 100000);
+    return diff / (3.0 * std::max(1, both));
+  };
+  const double kept = mean_difference(coarse), lost = mean_difference(blended);
+  RecordProperty("mean_difference_colour_grid", std::to_string(kept));
+  RecordProperty("mean_difference_corners", std::to_string(lost));
+  // Measured 0.01 and 44.9 levels: the stripes run along the grid's rows, where bilinear
+  // and barycentric interpolation of the full grid's colours agree.
+  EXPECT_LT(kept, 1.0);
+  EXPECT_GT(lost, 10.0);
 }
 
 TEST(DepthLayers, MeshPlacedByUpperFromMesh) {

@@ -141,24 +141,27 @@ TEST_F(DepthViewTest, EveryPathDrawsTheSameMesh) {
     options.depth.layers = scene::kDefaultDepthLayers | scene::kDepthPoints;
     // From this far the raster would draw a coarser grid (checked below): the three paths are
     // held to each other on the full grid.
-    options.depth.max_coarse_edge_px = 0.0f;
+    options.depth.shape_grid_max_px = options.depth.colour_grid_max_px = 0.0f;
     cv::Mat offline, moving, held;
     renderer_->Render(*f.state, view, options, &offline);  // no cache: the mesh traced
     scene::ViewCache cache;
     renderer_->Render(*f.state, view, options, &moving, &cache);  // first frame: rasterised
     renderer_->Render(*f.state, view, options, &held, &cache);    // held: from the view cache
     EXPECT_EQ(cache.depth_layer.level(), 0);
-    // By default the raster draws every 2nd vertex here, which moves the wireframe's lines by
-    // under a pixel: 3.1 % (solid) and 3.8 % (hidden) of the view differ, where the full grid's
-    // paths differ on under 0.5 %. The pictures of the grids are compared in depth_layers_test.
+    // By default the raster draws every 4th vertex here, coloured from every 2nd, which moves
+    // the wireframe's lines by under a pixel: 3.6 % (solid) and 4.5 % (hidden) of the view
+    // differ, where the full grid's paths differ on under 0.5 %. The grids' pictures are
+    // compared in depth_layers_test.
     {
       scene::RenderOptions coarse = options;
-      coarse.depth.max_coarse_edge_px = scene::DepthLayerStyle().max_coarse_edge_px;
+      coarse.depth.shape_grid_max_px = scene::DepthLayerStyle().shape_grid_max_px;
+      coarse.depth.colour_grid_max_px = scene::DepthLayerStyle().colour_grid_max_px;
       cv::Mat coarse_moving;
       scene::ViewCache coarse_cache;
       renderer_->Render(*f.state, view, coarse, &coarse_moving, &coarse_cache);
-      EXPECT_EQ(coarse_cache.depth_layer.level(), 1);
-      EXPECT_LT(differing(moving, coarse_moving), n / 20);
+      EXPECT_EQ(coarse_cache.depth_layer.level(), 2);
+      EXPECT_EQ(coarse_cache.depth_layer.colour_level(), 1);
+      EXPECT_LT(differing(moving, coarse_moving), n / 15);
     }
     cv::Mat no_mesh;
     options.depth.layers = 0;
