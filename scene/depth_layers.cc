@@ -60,10 +60,11 @@ struct PlaneForms {
     const Eigen::Vector3d k[2] = {e2.cross(n), n.cross(e1)};
     float* f[2] = {f1, f2};
     const double c = n.dot(q0);
+    const double inv_nn = 1.0 / nn;
     if (pinhole) {
       // The ray's points s D, D = (u, v, focal): s = c / (n . D).
       for (int i = 0; i < 2; ++i) {
-        const Eigen::Vector3d a = (c * k[i] - q0.dot(k[i]) * n) / nn;
+        const Eigen::Vector3d a = (c * k[i] - q0.dot(k[i]) * n) * inv_nn;
         f[i][0] = static_cast<float>(a.x());
         f[i][1] = static_cast<float>(a.y());
         f[i][2] = static_cast<float>(a.z() * focal);
@@ -77,17 +78,18 @@ struct PlaneForms {
     }
     // The ray's points O + s z, O = (u mpp, v mpp, 0): s = (c - n . O) / n.z.
     if (n.z() == 0.0) return false;
+    const double inv_nz = 1.0 / n.z();
     for (int i = 0; i < 2; ++i) {
-      const Eigen::Vector3d b = (k[i] - n * (k[i].z() / n.z())) / nn;
+      const Eigen::Vector3d b = (k[i] - n * (k[i].z() * inv_nz)) * inv_nn;
       f[i][0] = static_cast<float>(b.x() * mpp);
       f[i][1] = static_cast<float>(b.y() * mpp);
-      f[i][2] = static_cast<float>((c * k[i].z() / n.z() - q0.dot(k[i])) / nn);
+      f[i][2] = static_cast<float>((c * k[i].z() * inv_nz - q0.dot(k[i])) * inv_nn);
     }
     d[0] = d[1] = 0.0f;
     d[2] = 1.0f;
-    ft[0] = static_cast<float>(-mpp * n.x() / n.z());
-    ft[1] = static_cast<float>(-mpp * n.y() / n.z());
-    ft[2] = static_cast<float>(c / n.z());
+    ft[0] = static_cast<float>(-mpp * n.x() * inv_nz);
+    ft[1] = static_cast<float>(-mpp * n.y() * inv_nz);
+    ft[2] = static_cast<float>(c * inv_nz);
     return true;
   }
 };
