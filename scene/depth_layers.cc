@@ -164,7 +164,9 @@ std::array<std::uint8_t, 3> HeightColour(float height_m, float range_m) {
   const float f = x - static_cast<float>(i);
   std::array<std::uint8_t, 3> rgb;
   for (int ch = 0; ch < 3; ++ch) {
-    rgb[ch] = static_cast<std::uint8_t>(std::lround(kStops[i][ch] + f * (kStops[i + 1][ch] - kStops[i][ch])));
+    // Rounded by adding a half and truncating (the values lie in 0..255): lround is a call,
+    // and a wireframe pixel asks for its colour.
+    rgb[ch] = static_cast<std::uint8_t>(kStops[i][ch] + f * (kStops[i + 1][ch] - kStops[i][ch]) + 0.5f);
   }
   return rgb;
 }
