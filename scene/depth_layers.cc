@@ -287,11 +287,11 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   written_ = DomeRaster::PixelBounds();
   drawn_ = false;
   level_ = 0;
+  colour_level_ = 0;
   const DepthMesh& mesh = depth.mesh;
   const unsigned layers = style.layers & (kDepthSurface | kDepthWireframe | kDepthPoints);
   if (layers == 0 || mesh.triangle_count() == 0) return;
   const Eigen::Isometry3f view_from_mesh = upper_from_view.inverse().cast<float>() * upper_from_mesh;
-  colour_level_ = 0;
   if (method == Method::kRaster) {
     colour_level_ = DepthGridLevel(mesh, view, view_from_mesh, style.colour_grid_max_px);
     level_ = std::max(colour_level_, DepthGridLevel(mesh, view, view_from_mesh, style.shape_grid_max_px));

@@ -61,8 +61,8 @@ struct DepthLayerStyle {
   // full grid). A mesh seen from afar is foreshortened into slivers a pixel or two long and a
   // fraction of one high, and the raster pays per triangle, not per pixel.
   //  - shape: the triangles drawn come from the coarsest grid whose sides stay within this;
-  //    at 8 px a silhouette or the rim of a hole keeps its outline (a pixel's error on one
-  //    side of a sliver), coarser grids begin to show steps.
+  //    at 8 px silhouettes and the rims of holes keep their outline, while every 4th vertex
+  //    of the front-high preset (sides up to 12 px) shows steps along the pit's rim.
   //  - colour: the surface's colours come from the coarsest grid whose sides stay within
   //    this (never coarser than the shape's), interpolated bilinearly at the point's place in
   //    that grid, so a coarse triangle shows the colour image's detail down to a few pixels

@@ -37,9 +37,7 @@ constexpr std::uint32_t kInverse[17] = {0,      1048576, 524288, 349526, 262144,
                                         116509, 104858,  95326,  87382,  80660,  74899,  69906,  65536};
 
 // The coarser grids of a built mesh (header comment): each from the one before it.
-// Not inlined: inlined into Build it made the compiler call out of line for the vertex loop's
-// Eigen products there, which doubled that loop's time.
-[[gnu::noinline]] void BuildCoarser(float jump_abs, float jump_rel_per_px, DepthMesh* mesh) {
+void BuildCoarser(float jump_abs, float jump_rel_per_px, DepthMesh* mesh) {
   struct Source {
     int cols, rows, step_px;
     const Eigen::Vector3f* positions;
@@ -95,7 +93,6 @@ constexpr std::uint32_t kInverse[17] = {0,      1048576, 524288, 349526, 262144,
           for (int x = x0; x <= x1; ++x) {
             const size_t q = row + x;
             const float zq = src.depth[q];
-            // Without branches: which neighbours join changes along a row unpredictably.
             const bool joined = src.valid[q] && std::abs(zq - zc) <= jump_abs + jump_rel * std::min(zc, zq);
             const int w = joined ? wy * (x == si ? 2 : 1) : 0;
             for (int ch = 0; ch < 3; ++ch) sum[ch] += w * src.rgb[q][ch];

@@ -25,9 +25,9 @@
 // Buffers. A DepthMesh keeps its vectors between frames: building into the same mesh with the
 // same sensor allocates nothing.
 //
-// Coarser grids. A view from afar sees the full grid's triangles smaller than its pixels: a
-// 640 x 480 frame at step 2 is 150 000 triangles, and the harness's orbit 13 m out sees them
-// on some 20 000 pixels. Drawing them costs per triangle, not per pixel, so the mesh also
+// Coarser grids. A view from afar sees the full grid's triangles as slivers about a pixel long:
+// a 640 x 480 frame at step 2 is 150 000 triangles, and the rear preset sees them on 17 000
+// pixels. Drawing them costs per triangle, not per pixel, so the mesh also
 // carries the same frame on grids of every 2nd, 4th and 8th vertex (`coarser[l - 1]` takes
 // every 2^l-th), each built by the full grid's rules at its own spacing: its vertices are the
 // full grid's, kept where the full grid has a return; its triangles pass the same hole and

@@ -260,7 +260,7 @@ TEST(DepthLayers, GridLevelFollowsTheTrianglesSizeInTheView) {
   ASSERT_EQ(mesh.coarser.size(), 3u);
   // The full grid's step is 2 px * 3 m / 457 px = 1.31 cm on the ground, its quads' diagonal
   // 1.86 cm. Straight down through a pinhole of focal 554 px from height h that is 10.3 / h
-  // px; the raster takes the coarsest grid whose diagonal stays within 3 px.
+  // px; the coarsest grid whose diagonal stays within the limit (mostly 3 px here) is picked.
   auto pinhole_level = [&](double h, float max_px) {
     VirtualCamera view;
     view.width = 640;
