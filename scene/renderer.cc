@@ -644,23 +644,20 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const Rig& rig, std::
   return r;
 }
 
-absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const JointAngles& angles,
-                                                                         std::vector<cv::Mat> images,
-                                                                         CameraMask usable,
-                                                                         std::shared_ptr<const DepthMeshFrame> depth) const {
+absl::Status Renderer::CheckImages(const std::vector<cv::Mat>& images, std::vector<int>* base_level) const {
   if (images.size() != rig_.cameras.size()) {
     return absl::InvalidArgumentError(absl::StrCat("expected ", rig_.cameras.size(), " camera images, got ", images.size()));
   }
   // Each image at the calibrated size, or at one of its halvings (a decoder that scales down
   // saves most of its time); the finer levels are then missing.
-  std::vector<int> base_level(images.size(), -1);
+  base_level->assign(images.size(), -1);
   for (size_t c = 0; c < images.size(); ++c) {
     const calib::CameraModel& model = rig_.cameras[c].model;
     int w = model.width(), h = model.height();
-    for (int l = 0; l < FrameState::kMipLevels && base_level[c] < 0; ++l, w = (w + 1) / 2, h = (h + 1) / 2) {
-      if (images[c].cols == w && images[c].rows == h) base_level[c] = l;
+    for (int l = 0; l < FrameState::kMipLevels && (*base_level)[c] < 0; ++l, w = (w + 1) / 2, h = (h + 1) / 2) {
+      if (images[c].cols == w && images[c].rows == h) (*base_level)[c] = l;
     }
-    if (images[c].type() != CV_8UC3 || base_level[c] < 0) {
+    if (images[c].type() != CV_8UC3 || (*base_level)[c] < 0) {
       return absl::InvalidArgumentError(absl::StrCat("camera '", rig_.cameras[c].id, "': image is ", images[c].cols, "x",
                                                      images[c].rows, " RGB8=", images[c].type() == CV_8UC3,
                                                      ", calibration expects ", model.width(), "x", model.height(),
@@ -668,6 +665,21 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const J
                                                      ")"));
     }
   }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const JointAngles& angles,
+                                                                         std::vector<cv::Mat> images,
+                                                                         CameraMask usable,
+                                                                         std::shared_ptr<const DepthMeshFrame> depth) const {
+  std::vector<int> base_level;
+  if (auto s = CheckImages(images, &base_level); !s.ok()) return s;
+  auto posed = PoseFrame(angles);
+  if (!posed.ok()) return posed.status();
+  return FinishFrame(*std::move(posed), std::move(images), usable, std::move(depth));
+}
+
+absl::StatusOr<std::shared_ptr<FrameState>> Renderer::PoseFrame(const JointAngles& angles) const {
   auto valid = machine_->Validate(angles);
   if (!valid.ok()) return valid.status();
 
@@ -687,6 +699,24 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const J
   frame->occluder_scene = device_->MakeInstanceScene(machine_scenes_->Instances(frame->upper_from_links, occluder, true));
   frame->occlusion = RunOcclusionPass(map_, frame->occluder_scene.get(),
                                       PosedOccluderSpheres(*machine_scenes_, frame->upper_from_links), &frame->vertex_mask);
+  if (texture_) {
+    frame->machine_positions.resize(machine_first_vertex_.back());
+    for (size_t l = 0; l < machine_->links().size(); ++l) {
+      const Eigen::Isometry3f upper_from_link = frame->upper_from_links[l].cast<float>();
+      const std::vector<Eigen::Vector3f>& p = machine_->links()[l].visual.positions;
+      for (size_t i = 0; i < p.size(); ++i) frame->machine_positions[machine_first_vertex_[l] + i] = upper_from_link * p[i];
+    }
+  }
+  if (auto s = device_->TakeError(); !s.ok()) return s;
+  return frame;
+}
+
+absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::FinishFrame(std::shared_ptr<FrameState> frame,
+                                                                        std::vector<cv::Mat> images, CameraMask usable,
+                                                                        std::shared_ptr<const DepthMeshFrame> depth) const {
+  if (frame == nullptr) return absl::InvalidArgumentError("FinishFrame needs a frame from PoseFrame");
+  std::vector<int> base_level;
+  if (auto s = CheckImages(images, &base_level); !s.ok()) return s;
   frame->usable_cameras = usable;
   const CameraMask all = static_cast<CameraMask>((1u << std::min<size_t>(rig_.cameras.size(), kMaxCameras)) - 1);
   if ((usable & all) != all) {
@@ -718,12 +748,6 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::PrepareFrame(const J
   }
   if (texture_) {
     for (auto& t : frame->texture) t = std::make_unique<DomeTextureFrame>(*texture_, texel_pool_);
-    frame->machine_positions.resize(machine_first_vertex_.back());
-    for (size_t l = 0; l < machine_->links().size(); ++l) {
-      const Eigen::Isometry3f upper_from_link = frame->upper_from_links[l].cast<float>();
-      const std::vector<Eigen::Vector3f>& p = machine_->links()[l].visual.positions;
-      for (size_t i = 0; i < p.size(); ++i) frame->machine_positions[machine_first_vertex_[l] + i] = upper_from_link * p[i];
-    }
   }
   if (depth && depth->geometry) {
     frame->upper_from_depth_mesh = depth->mesh.UpperNowFromMesh(frame->swing_rad).cast<float>();

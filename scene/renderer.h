@@ -165,6 +165,15 @@ class Renderer {
                                                                  std::vector<cv::Mat> images,
                                                                  CameraMask usable = 0xFF,
                                                                  std::shared_ptr<const DepthMeshFrame> depth = nullptr) const;
+  // PrepareFrame in two halves, for a caller that decodes the images meanwhile: PoseFrame
+  // needs only the joint angles (validation, forward kinematics, the top-level scenes, the
+  // occlusion pass), FinishFrame adds the images, the usable cameras' masks, the pyramids and
+  // the depth mesh, with PrepareFrame's errors for them. PrepareFrame is the one after the
+  // other, the images checked first. A posed frame is finished once.
+  absl::StatusOr<std::shared_ptr<FrameState>> PoseFrame(const JointAngles& angles) const;
+  absl::StatusOr<std::shared_ptr<const FrameState>> FinishFrame(std::shared_ptr<FrameState> posed,
+                                                                std::vector<cv::Mat> images, CameraMask usable = 0xFF,
+                                                                std::shared_ptr<const DepthMeshFrame> depth = nullptr) const;
 
   // Renders into `rgb` (resized to the view, RGB8). The view must be valid.
   // With `cache` (one per viewer), dome hits and camera projections are reused across frames
@@ -196,6 +205,9 @@ class Renderer {
 
  private:
   Renderer() = default;
+  // One image per rig camera, RGB8, at the calibrated size or a halving of it: the level each
+  // is at, or InvalidArgument naming the camera.
+  absl::Status CheckImages(const std::vector<cv::Mat>& images, std::vector<int>* base_level) const;
   // One ray per pixel; with `raster` the dome comes from it instead of being traced, with
   // `from_texture` from the analytic dome and the frame's texture. With `machine_raster` (the
   // machine drawn into this view) the machine's pixels come from it instead of being traced.

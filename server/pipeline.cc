@@ -177,8 +177,9 @@ void Pipeline::Run() {
 
 void Pipeline::Process(const std::shared_ptr<const SensorSnapshot>& snap, std::uint64_t* sequence) {
   const auto t0 = std::chrono::steady_clock::now();
-  // Decode only cameras whose JPEG changed since the last state; a new depth frame becomes its
-  // mesh at the same time, on the pipeline's own threads.
+  // Decode only cameras whose JPEG changed since the last state; the machine is posed (the
+  // occlusion pass) and a new depth frame becomes its mesh at the same time, on the pipeline's
+  // own threads: neither needs the images.
   std::vector<int> todo;
   for (size_t c = 0; c < snap->cameras.size(); ++c) {
     if (snap->cameras[c].jpeg && snap->cameras[c].jpeg != decoded_from_[c]) todo.push_back(static_cast<int>(c));
@@ -188,10 +189,19 @@ void Pipeline::Process(const std::shared_ptr<const SensorSnapshot>& snap, std::u
   std::vector<absl::Status> errors(todo.size());
   std::vector<std::chrono::steady_clock::time_point> decoded_at(todo.size());
   absl::Status depth_status;
-  double depth_ms = 0;
-  // The depth frame is job 0: one job among few, it would otherwise end the batch alone.
-  const int first_camera = new_depth ? 1 : 0;
+  double depth_ms = 0, pose_ms = 0;
+  absl::StatusOr<std::shared_ptr<scene::FrameState>> posed = absl::UnknownError("not posed");
+  // Posing is job 0 and the depth frame job 1: one job among few, either would otherwise end
+  // the batch alone. The calling thread, in the pipeline's arena, usually takes job 0 before
+  // a helper wakes, so the occlusion pass's parallel loop gets the arena's priority.
+  const int first_camera = new_depth ? 2 : 1;
   jobs_.Run(first_camera + static_cast<int>(todo.size()), [&](int job) {
+    if (job == 0) {
+      const auto p0 = std::chrono::steady_clock::now();
+      posed = renderer_.PoseFrame(snap->joints);
+      pose_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - p0).count();
+      return;
+    }
     if (job < first_camera) {
       const auto d0 = std::chrono::steady_clock::now();
       depth_status = UpdateDepthMesh(*snap);
@@ -248,13 +258,16 @@ void Pipeline::Process(const std::shared_ptr<const SensorSnapshot>& snap, std::u
   }
 
   // The mesh goes into the frame: viewers draw it in front of the dome's ground.
-  const auto t2 = std::chrono::steady_clock::now();
-  auto frame = renderer_.PrepareFrame(snap->joints, images_, usable, depth_mesh);
+  if (!posed.ok()) {
+    Log(LogLevel::kError, "pipeline", {{"error", std::string(posed.status().message())}});
+    return;
+  }
+  auto frame = renderer_.FinishFrame(*std::move(posed), images_, usable, depth_mesh);
   if (!frame.ok()) {
     Log(LogLevel::kError, "pipeline", {{"error", std::string(frame.status().message())}});
     return;
   }
-  prepare_.Add(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t2).count());
+  prepare_.Add(pose_ms);
 
   auto state = std::make_shared<PreparedState>();
   state->depth_mesh = std::move(depth_mesh);

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <limits>
 #include <string>
 #include <thread>
 #include <vector>
@@ -139,6 +140,48 @@ TEST_F(FidelityTest, HalvedCameraImagesRenderTheSameViewSofter) {
   cv::Mat ncc;
   cv::matchTemplate(ga, gb, ncc, cv::TM_CCOEFF_NORMED);
   EXPECT_GT(ncc.at<float>(0, 0), 0.95);
+}
+
+// The daemon poses the machine while it decodes the cameras: the two halves make the frame
+// PrepareFrame makes, with one camera unusable too, and report PrepareFrame's errors.
+TEST_F(FidelityTest, PosingAndFinishingMakeWhatPrepareFrameMakes) {
+  const scene::JointAngles angles = DiggingCycle::At(7.5);
+  auto images = sim_->RenderCameras(angles);
+  ASSERT_TRUE(images.ok());
+  const scene::CameraMask usable = 0b1101;
+  auto whole = renderer_->PrepareFrame(angles, *images, usable);
+  ASSERT_TRUE(whole.ok()) << whole.status();
+  auto posed = renderer_->PoseFrame(angles);
+  ASSERT_TRUE(posed.ok()) << posed.status();
+  auto halves = renderer_->FinishFrame(*posed, *images, usable);
+  ASSERT_TRUE(halves.ok()) << halves.status();
+  const scene::FrameState& a = **whole;
+  const scene::FrameState& b = **halves;
+  EXPECT_EQ(a.vertex_mask, b.vertex_mask);
+  EXPECT_EQ(a.triangle_mask, b.triangle_mask);
+  EXPECT_EQ(a.conventional_triangle_mask, b.conventional_triangle_mask);
+  EXPECT_EQ(a.base_level, b.base_level);
+  EXPECT_EQ(a.usable_cameras, b.usable_cameras);
+  EXPECT_FALSE(b.conventional_triangle_mask.empty());  // camera 1 is out
+  auto view = scene::ViewPreset("rear", 400, 240);
+  ASSERT_TRUE(view.ok());
+  for (const scene::RenderMode mode : {scene::RenderMode::kProposed, scene::RenderMode::kConventional}) {
+    cv::Mat ra, rb, diff;
+    renderer_->Render(a, *view, {mode, scene::ArmStyle::kSolid}, &ra);
+    renderer_->Render(b, *view, {mode, scene::ArmStyle::kSolid}, &rb);
+    cv::absdiff(ra, rb, diff);
+    EXPECT_EQ(cv::countNonZero(diff.reshape(1)), 0);
+  }
+  // The errors.
+  EXPECT_EQ(renderer_->FinishFrame(nullptr, *images).status().code(), absl::StatusCode::kInvalidArgument);
+  std::vector<cv::Mat> wrong = *images;
+  cv::resize(wrong[2], wrong[2], cv::Size(100, 100));
+  auto bad = renderer_->FinishFrame(*renderer_->PoseFrame(angles), wrong);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("or a halving of it"), std::string::npos) << bad.status();
+  scene::JointAngles nan = angles;
+  nan.begin()->second = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_FALSE(renderer_->PoseFrame(nan).ok());
 }
 
 // The machine model drawn by the renderer covers exactly the pixels where the simulator's true
