@@ -192,8 +192,9 @@ void Pipeline::Process(const std::shared_ptr<const SensorSnapshot>& snap, std::u
   double depth_ms = 0, pose_ms = 0;
   absl::StatusOr<std::shared_ptr<scene::FrameState>> posed = absl::UnknownError("not posed");
   // Posing is job 0 and the depth frame job 1: one job among few, either would otherwise end
-  // the batch alone. The calling thread, in the pipeline's arena, usually takes job 0 before
-  // a helper wakes, so the occlusion pass's parallel loop gets the arena's priority.
+  // the batch alone. Jobs go out in order and the calling thread (in the pipeline's arena)
+  // starts on them while the helpers are still waking, so job 0, with the occlusion pass's
+  // parallel loop, is most often its own.
   const int first_camera = new_depth ? 2 : 1;
   jobs_.Run(first_camera + static_cast<int>(todo.size()), [&](int job) {
     if (job == 0) {
