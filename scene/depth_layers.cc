@@ -200,10 +200,8 @@ void DrawHeightLegend(float range_m, cv::Mat* rgb) {
   cv::putText(*rgb, "height", {x0, y0 - 6}, cv::FONT_HERSHEY_SIMPLEX, font, white, 1, cv::LINE_AA);
 }
 
-int DepthGridLevel(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh,
-                   float max_px) {
-  const int levels = static_cast<int>(mesh.coarser.size());
-  if (!(max_px > 0.0f) || levels == 0 || mesh.cols < 2 || mesh.rows < 2) return 0;
+float DepthGridSidePx(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh) {
+  if (mesh.cols < 2 || mesh.rows < 2) return -1.0f;
   const bool pinhole = view.projection == Projection::kPinhole;
   const float focal = pinhole ? static_cast<float>(view.FocalPx()) : 0.0f;
   const float inv_mpp = pinhole ? 0.0f : static_cast<float>(1.0 / view.metres_per_pixel);
@@ -239,13 +237,25 @@ int DepthGridLevel(const DepthMesh& mesh, const VirtualCamera& view, const Eigen
       if (side >= 0.0f) sides.push_back(side);
     }
   }
-  if (sides.empty()) return 0;  // too little of the mesh in view to tell: the full grid is safe
+  if (sides.empty()) return -1.0f;
   const size_t nth = std::min(sides.size() - 1, sides.size() * 9 / 10);
   std::nth_element(sides.begin(), sides.begin() + static_cast<std::ptrdiff_t>(nth), sides.end());
-  const float side = sides[nth];
+  return sides[nth];
+}
+
+int DepthGridLevel(const DepthMesh& mesh, float side_px, float max_px) {
+  // Too little of the mesh in view to tell (side_px < 0): the full grid is safe.
+  if (!(max_px > 0.0f) || !(side_px >= 0.0f)) return 0;
+  const int levels = static_cast<int>(mesh.coarser.size());
   int level = 0;
-  while (level < levels && side * static_cast<float>(mesh.coarser[level].stride) <= max_px) ++level;
+  while (level < levels && side_px * static_cast<float>(mesh.coarser[level].stride) <= max_px) ++level;
   return level;
+}
+
+int DepthGridLevel(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh,
+                   float max_px) {
+  if (!(max_px > 0.0f) || mesh.coarser.empty()) return 0;
+  return DepthGridLevel(mesh, DepthGridSidePx(mesh, view, view_from_mesh), max_px);
 }
 
 bool DepthLayerImage::Key::Same(const Key& o) const {
@@ -292,9 +302,12 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   const unsigned layers = style.layers & (kDepthSurface | kDepthWireframe | kDepthPoints);
   if (layers == 0 || mesh.triangle_count() == 0) return;
   const Eigen::Isometry3f view_from_mesh = upper_from_view.inverse().cast<float>() * upper_from_mesh;
-  if (method == Method::kRaster) {
-    colour_level_ = DepthGridLevel(mesh, view, view_from_mesh, style.colour_grid_max_px);
-    level_ = std::max(colour_level_, DepthGridLevel(mesh, view, view_from_mesh, style.shape_grid_max_px));
+  if (method == Method::kRaster && !mesh.coarser.empty() &&
+      (style.colour_grid_max_px > 0.0f || style.shape_grid_max_px > 0.0f)) {
+    // One sampling of the mesh in the view serves both choices.
+    const float side = DepthGridSidePx(mesh, view, view_from_mesh);
+    colour_level_ = DepthGridLevel(mesh, side, style.colour_grid_max_px);
+    level_ = std::max(colour_level_, DepthGridLevel(mesh, side, style.shape_grid_max_px));
   }
   // The surface's colours: the shape's own corners when both grids are one, else looked up
   // in the colour grid at the point's place in the full grid (the last column and row of a

@@ -143,6 +143,11 @@ class DepthLayerImage {
 // the view frame (x right, y down, z ahead) by `view_from_mesh`.
 int DepthGridLevel(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh,
                    float max_px);
+// Its two steps: the full grid's triangles' longest side per grid step at the 90th percentile
+// of the sampled places, in pixels (negative when no sampled place lies in the view), and the
+// level that side allows.
+float DepthGridSidePx(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh);
+int DepthGridLevel(const DepthMesh& mesh, float side_px, float max_px);
 
 // `rgba` (DepthLayerImage::rgba) over `behind`, in place.
 inline void CompositeDepthLayer(std::uint32_t rgba, std::uint8_t* behind) {
