@@ -268,6 +268,7 @@ bool DepthLayerImage::Key::Same(const Key& o) const {
 void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f& upper_from_mesh,
                            const VirtualCamera& view, const Eigen::Isometry3d& upper_from_view,
                            const DepthLayerStyle& style, Method method) {
+  if (!depth.traceable()) method = Method::kRaster;
   Key key;
   key.frame = &depth;
   key.capture_us = depth.mesh.capture_us;

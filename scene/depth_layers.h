@@ -91,6 +91,7 @@ class DepthLayerImage {
   // `view` at `upper_from_view`, with the layers of `style`. The same mesh (frame and capture
   // time), placement, view and style as the last call draws nothing again: the RGB-D sensor
   // sends fewer frames than the cameras, and a still viewer keeps its picture of the mesh.
+  // kTrace needs the frame's BVH; a frame without one (DepthBvhUpdate::kNone) is rasterised.
   void Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f& upper_from_mesh, const VirtualCamera& view,
             const Eigen::Isometry3d& upper_from_view, const DepthLayerStyle& style, Method method);
 

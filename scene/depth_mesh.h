@@ -140,6 +140,9 @@ enum class DepthBvhUpdate {
   // Only the kept triangles, a new build (RTC_BUILD_QUALITY_LOW) every frame over buffers of
   // fixed capacity whose used count changes.
   kRebuild,
+  // No BVH at all, for users that only rasterise the mesh (the daemon's views): refitting one
+  // costs more than building the mesh, and nothing would trace it.
+  kNone,
 };
 constexpr DepthBvhUpdate kDefaultDepthBvhUpdate = DepthBvhUpdate::kRefit;
 

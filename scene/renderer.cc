@@ -749,7 +749,7 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::FinishFrame(std::sha
   if (texture_) {
     for (auto& t : frame->texture) t = std::make_unique<DomeTextureFrame>(*texture_, texel_pool_);
   }
-  if (depth && depth->geometry) {
+  if (depth) {
     frame->upper_from_depth_mesh = depth->mesh.UpperNowFromMesh(frame->swing_rad).cast<float>();
     frame->depth = std::move(depth);
   }
@@ -769,8 +769,10 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
   DepthLayerImage offline_depth;
   if (frame.depth && options.depth.layers != 0) {
     DepthLayerImage* target = cache ? &cache->depth_layer : &offline_depth;
+    // Offline (no cache) the mesh is traced, if it has a BVH to trace.
     target->Draw(*frame.depth, frame.upper_from_depth_mesh, view, upper_from_view, options.depth,
-                 cache ? DepthLayerImage::Method::kRaster : DepthLayerImage::Method::kTrace);
+                 cache || !frame.depth->traceable() ? DepthLayerImage::Method::kRaster
+                                                    : DepthLayerImage::Method::kTrace);
     if (target->drawn()) depth = target;
   }
   auto finish = [&] {

@@ -34,6 +34,10 @@ absl::StatusOr<std::shared_ptr<DepthMeshFrame>> DepthMeshUpdater::FreeSlot() {
                                                      " depth meshes are still held by readers; frame skipped"));
   }
   auto slot = std::make_shared<DepthMeshFrame>();
+  if (bvh_ == DepthBvhUpdate::kNone) {
+    pool_.push_back(slot);
+    return slot;
+  }
   const size_t vertices = static_cast<size_t>(builder_.cols()) * builder_.rows();
   const size_t triangles = 2u * (builder_.cols() - 1) * (builder_.rows() - 1);
   auto geometry = DepthMeshGeometry::Create(device_, vertices, triangles, bvh_);
@@ -69,7 +73,9 @@ absl::Status DepthMeshUpdater::Update(const RgbdFrame& frame, const JointAngles&
   if (!slot.ok()) return slot.status();
   DepthMeshFrame& target = **slot;
   if (auto s = builder_.Build(frame, *upper_from_sensor, base_from_upper, &target.mesh); !s.ok()) return s;
-  if (auto s = target.geometry->Update(target.mesh); !s.ok()) return s;
+  if (target.geometry) {
+    if (auto s = target.geometry->Update(target.mesh); !s.ok()) return s;
+  }
   current_ = *slot;
   return absl::OkStatus();
 }

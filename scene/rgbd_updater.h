@@ -30,11 +30,13 @@
 
 namespace excaview::scene {
 
-// One published depth frame: the mesh and the Embree scene built from it.
+// One published depth frame: the mesh and the Embree scene built from it (none when the
+// updater was made with DepthBvhUpdate::kNone).
 struct DepthMeshFrame {
   DepthMesh mesh;
   std::unique_ptr<DepthMeshGeometry> geometry;
-  RTCScene scene() const { return geometry->scene(); }
+  bool traceable() const { return geometry != nullptr; }
+  RTCScene scene() const { return geometry->scene(); }  // only when traceable()
 };
 
 class DepthMeshUpdater {

@@ -77,7 +77,10 @@ Pipeline::Pipeline(const scene::Renderer& renderer, SensorIngest& ingest, int de
     : renderer_(renderer), decode_scale_(decode_scale), stale_us_(static_cast<std::int64_t>(stale_after_s * 1e6)),
       ingest_(ingest), jobs_(std::max(1, static_cast<int>(std::thread::hardware_concurrency())) - 1) {
   if (device && renderer.rig().rgbd) {
-    auto updater = scene::DepthMeshUpdater::Create(device, renderer.machine(), *renderer.rig().rgbd);
+    // Live views rasterise the mesh (so does a one-off render without a view cache, when the
+    // frame has no BVH): the daemon never traces it, so it builds none.
+    auto updater = scene::DepthMeshUpdater::Create(device, renderer.machine(), *renderer.rig().rgbd,
+                                                   scene::DepthBvhUpdate::kNone);
     if (updater.ok()) {
       depth_ = *std::move(updater);
     } else {

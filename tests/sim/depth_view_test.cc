@@ -31,7 +31,8 @@ class DepthViewTest : public SimWorldTest<1024> {
 
   // `site_only`: the depth pixels that see the machine (the bucket) are dropped, so that every
   // mesh point is ground or pit, whose true height is known.
-  static Frame MakeFrame(const scene::JointAngles& angles, const DepthNoiseModel& noise, bool site_only = false) {
+  static Frame MakeFrame(const scene::JointAngles& angles, const DepthNoiseModel& noise, bool site_only = false,
+                         scene::DepthBvhUpdate bvh = scene::kDefaultDepthBvhUpdate) {
     Frame f;
     f.angles = angles;
     auto images = sim_->RenderCameras(angles);
@@ -43,7 +44,7 @@ class DepthViewTest : public SimWorldTest<1024> {
     f.rgbd = *rgbd;
     f.labels = labels;
     if (site_only) f.rgbd.depth_mm.setTo(0, labels == static_cast<std::uint8_t>(TruthLabel::kMachine));
-    auto updater = scene::DepthMeshUpdater::Create(device_, sim_->machine(), *rig_->rgbd);
+    auto updater = scene::DepthMeshUpdater::Create(device_, sim_->machine(), *rig_->rgbd, bvh);
     EXPECT_TRUE(updater.ok()) << updater.status();
     const absl::Status updated = (*updater)->Update(f.rgbd, angles, f.rgbd.capture_us);
     EXPECT_TRUE(updated.ok()) << updated;
@@ -171,6 +172,43 @@ TEST_F(DepthViewTest, EveryPathDrawsTheSameMesh) {
     // And the mesh is there at all: without it a good part of the view changes.
     EXPECT_GT(differing(offline, no_mesh), n / 20);
   }
+}
+
+// The daemon builds no BVH for the mesh (DepthBvhUpdate::kNone): its live views rasterise it,
+// and so does a render without a view cache, which would otherwise trace it.
+TEST_F(DepthViewTest, AMeshWithoutABvhIsDrawnByTheRaster) {
+  const scene::JointAngles angles = DiggingCycle::At(4.0);
+  const Frame traced = MakeFrame(angles, DepthNoiseModel::Exact());
+  const Frame untraced = MakeFrame(angles, DepthNoiseModel::Exact(), false, scene::DepthBvhUpdate::kNone);
+  ASSERT_TRUE(traced.state && untraced.state && traced.depth && untraced.depth);
+  EXPECT_TRUE(traced.depth->traceable());
+  EXPECT_FALSE(untraced.depth->traceable());
+  EXPECT_EQ(untraced.depth->mesh.triangle_count(), traced.depth->mesh.triangle_count());
+  const scene::VirtualCamera view = SideView();
+  scene::RenderOptions options;
+  options.depth.layers = scene::kDefaultDepthLayers;
+  // A live view's frames: the same mesh, the same raster, the same pixels.
+  cv::Mat live_traced, live_untraced;
+  scene::ViewCache cache_a, cache_b;
+  renderer_->Render(*traced.state, view, options, &live_traced, &cache_a);
+  renderer_->Render(*untraced.state, view, options, &live_untraced, &cache_b);
+  EXPECT_EQ(cv::norm(live_traced, live_untraced, cv::NORM_INF), 0.0);
+  // Offline: the frame with a BVH is traced, the other rasterised; they differ at edge pixels
+  // only, and both show the mesh.
+  cv::Mat offline_traced, offline_untraced, no_mesh;
+  renderer_->Render(*traced.state, view, options, &offline_traced);
+  renderer_->Render(*untraced.state, view, options, &offline_untraced);
+  options.depth.layers = 0;
+  renderer_->Render(*untraced.state, view, options, &no_mesh);
+  auto differing = [](const cv::Mat& a, const cv::Mat& b) {
+    cv::Mat diff, sum;
+    cv::absdiff(a, b, diff);
+    cv::transform(diff, sum, cv::Matx13f(1, 1, 1));
+    return cv::countNonZero(sum > 24);
+  };
+  const int n = view.width * view.height;
+  EXPECT_LT(differing(offline_traced, offline_untraced), n / 100);
+  EXPECT_GT(differing(offline_untraced, no_mesh), n / 20);
 }
 
 // Seed 000 §4.3: the cloth's corners in the dome image and in the RGB-D data.
