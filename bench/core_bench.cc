@@ -176,9 +176,10 @@ void RunMovingView(benchmark::State& state, const scene::Renderer& renderer, con
 // one view per sensor frame); otherwise it renders from one frame whose texture the first
 // iteration blended (the cost of each further view of the frame).
 void RunMovingTexture(benchmark::State& state, const scene::VirtualCamera& start, bool cold,
-                      const std::vector<cv::Mat>& images) {
+                      const std::vector<cv::Mat>& images,
+                      const std::shared_ptr<const scene::DepthMeshFrame>& depth = nullptr) {
   World& w = GetWorld();
-  std::shared_ptr<const scene::FrameState> frame = *w.textured->PrepareFrame(w.angles, images);
+  std::shared_ptr<const scene::FrameState> frame = *w.textured->PrepareFrame(w.angles, images, 0xFF, depth);
   scene::RenderOptions options;
   options.dome = scene::DomeSampling::kTexture;
   cv::Mat rgb;
@@ -188,7 +189,7 @@ void RunMovingTexture(benchmark::State& state, const scene::VirtualCamera& start
   for (auto _ : state) {
     if (cold) {
       state.PauseTiming();
-      frame = *w.textured->PrepareFrame(w.angles, images);
+      frame = *w.textured->PrepareFrame(w.angles, images, 0xFF, depth);
       state.ResumeTiming();
     }
     w.textured->Render(*frame, OrbitView(start, ++step), options, &rgb, &cache);
@@ -212,6 +213,21 @@ void BM_RenderMovingTexture1280x720(benchmark::State& state) {
 }
 BENCHMARK(BM_RenderMovingTexture1280x720)->Args({0, 0, 0})->Args({1, 0, 0})->Args({0, 1, 0})->Args({1, 1, 0})
     ->Args({1, 0, 1})->ArgNames({"cold", "birdseye", "half_images"})->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// The daemon's default view: through the texture with the depth mesh drawn (its surface and
+// wireframe), from the rear (the mesh a small part of the view) and from front-high (looking
+// down at the dig site); `cold` as in RunMovingTexture.
+void BM_RenderMovingTextureWithDepth1280x720(benchmark::State& state) {
+  World& w = GetWorld();
+  if (!w.depth) {
+    state.SkipWithError("the rig has no RGB-D sensor");
+    return;
+  }
+  RunMovingTexture(state, *scene::ViewPreset(state.range(0) != 0 ? "front-high" : "rear", 1280, 720), state.range(1) != 0,
+                   w.images, w.depth);
+}
+BENCHMARK(BM_RenderMovingTextureWithDepth1280x720)->ArgsProduct({{0, 1}, {0, 1}})->ArgNames({"front_high", "cold"})
+    ->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
 // How the daemon's default path grows with output pixels: the moving rear view through the
 // texture at four sizes (16:9), on a frame already blended and on a new one.

@@ -1238,23 +1238,45 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     auto overlap = [](const DomeRaster::PixelBounds& b, int x0, int y0) {
       return !b.empty() && x0 <= b.x1 && x0 + B - 1 >= b.x0 && y0 <= b.y1 && y0 + B - 1 >= b.y0;
     };
-    // Whether the machine or the depth mesh may cover a pixel of the block.
-    auto covered = [&](int x0, int y0) {
+    // What may cover pixels of the block: the machine (the block goes tile by tile), or only
+    // the depth mesh, which is drawn over the dome without a depth test and can go over a
+    // smooth block of it (or, where it covers every pixel, replace it).
+    enum class Cover { kNothing, kDepth, kDepthEverywhere, kMachine };
+    auto cover = [&](int x0, int y0) {
       if (machine_raster != nullptr) {
         if (overlap(machine_raster->bounds(), x0, y0)) {
           for (int y = y0; y < y0 + B; ++y)
             for (int x = x0; x < x0 + B; ++x)
-              if (machine_raster->TriangleAt(x, y) != DomeRaster::kNoTriangle) return true;
+              if (machine_raster->TriangleAt(x, y) != DomeRaster::kNoTriangle) return Cover::kMachine;
         }
       } else if (draw_machine && machine_can_cover(x0, y0, x0 + B - 1, y0 + B - 1)) {
-        return true;
+        return Cover::kMachine;
       }
-      if (depth != nullptr && overlap(depth->written(), x0, y0)) {
-        for (int y = y0; y < y0 + B; ++y)
-          for (int x = x0; x < x0 + B; ++x)
-            if ((depth->rgba(static_cast<size_t>(y) * view.width + x) >> 24) != 0) return true;
+      if (depth == nullptr || !overlap(depth->written(), x0, y0)) return Cover::kNothing;
+      int drawn = 0, opaque = 0;
+      for (int y = y0; y < y0 + B; ++y)
+        for (int x = x0; x < x0 + B; ++x) {
+          const std::uint32_t a = depth->rgba(static_cast<size_t>(y) * view.width + x) >> 24;
+          drawn += a != 0;
+          opaque += a == 0xFF;
+        }
+      return opaque == B * B ? Cover::kDepthEverywhere : drawn != 0 ? Cover::kDepth : Cover::kNothing;
+    };
+    // The depth mesh's pixels of a block over what is in `rgb`: opaque ones replace it (and
+    // need nothing there), the others blend over it (CompositeDepthLayer leaves uncovered ones).
+    auto composite_depth = [&](int x0, int y0) {
+      for (int y = y0; y < y0 + B; ++y) {
+        std::uint8_t* out = rgb->ptr<std::uint8_t>(y) + 3 * x0;
+        const size_t first = static_cast<size_t>(y) * view.width + x0;
+        for (int x = 0; x < B; ++x, out += 3) {
+          const std::uint32_t over = depth->rgba(first + x);
+          if ((over >> 24) == 0xFF) {
+            out[0] = over & 0xFF; out[1] = (over >> 8) & 0xFF; out[2] = (over >> 16) & 0xFF;
+          } else {
+            CompositeDepthLayer(over, out);
+          }
+        }
       }
-      return false;
     };
     const int blocks_x = (view.width + B - 1) / B, blocks_y = (view.height + B - 1) / B;
     tbb::parallel_for(tbb::blocked_range<int>(0, blocks_y), [&](const tbb::blocked_range<int>& block_rows) {
@@ -1262,9 +1284,17 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
       for (int by = block_rows.begin(); by != block_rows.end(); ++by) {
         for (int bx = 0; bx < blocks_x; ++bx) {
           const int x0 = bx * B, y0 = by * B;
-          if (smooth_texture_blocks_ && x0 + B <= view.width && y0 + B <= view.height && !covered(x0, y0) &&
-              ShadeSmoothTextureBlock(frame, options.mode, *texture, rays, x0, y0, rgb))
-            continue;
+          if (smooth_texture_blocks_ && x0 + B <= view.width && y0 + B <= view.height) {
+            const Cover c = cover(x0, y0);
+            if (c == Cover::kDepthEverywhere) {
+              composite_depth(x0, y0);
+              continue;
+            }
+            if (c != Cover::kMachine && ShadeSmoothTextureBlock(frame, options.mode, *texture, rays, x0, y0, rgb)) {
+              if (c == Cover::kDepth) composite_depth(x0, y0);
+              continue;
+            }
+          }
           for (int y = y0; y < std::min(y0 + B, view.height); y += kTile)
             for (int x = x0; x < std::min(x0 + B, view.width); x += kTile) shade_tile(x, y, scratch);
         }

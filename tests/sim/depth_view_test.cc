@@ -7,6 +7,8 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Eigenvalues>
@@ -14,6 +16,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "scene/rgbd_updater.h"
+#include "scene/virtual_camera.h"
 #include "sim/sim_world.h"
 
 namespace excaview::sim {
@@ -32,7 +35,8 @@ class DepthViewTest : public SimWorldTest<1024> {
   // `site_only`: the depth pixels that see the machine (the bucket) are dropped, so that every
   // mesh point is ground or pit, whose true height is known.
   static Frame MakeFrame(const scene::JointAngles& angles, const DepthNoiseModel& noise, bool site_only = false,
-                         scene::DepthBvhUpdate bvh = scene::kDefaultDepthBvhUpdate) {
+                         scene::DepthBvhUpdate bvh = scene::kDefaultDepthBvhUpdate,
+                         const scene::Renderer* renderer = nullptr) {
     Frame f;
     f.angles = angles;
     auto images = sim_->RenderCameras(angles);
@@ -49,7 +53,7 @@ class DepthViewTest : public SimWorldTest<1024> {
     const absl::Status updated = (*updater)->Update(f.rgbd, angles, f.rgbd.capture_us);
     EXPECT_TRUE(updated.ok()) << updated;
     f.depth = (*updater)->Current(f.rgbd.capture_us);
-    auto state = renderer_->PrepareFrame(angles, *std::move(images), 0xFF, f.depth);
+    auto state = (renderer ? renderer : renderer_.get())->PrepareFrame(angles, *std::move(images), 0xFF, f.depth);
     EXPECT_TRUE(state.ok()) << state.status();
     if (state.ok()) f.state = *state;
     return f;
@@ -209,6 +213,52 @@ TEST_F(DepthViewTest, AMeshWithoutABvhIsDrawnByTheRaster) {
   const int n = view.width * view.height;
   EXPECT_LT(differing(offline_traced, offline_untraced), n / 100);
   EXPECT_GT(differing(offline_untraced, no_mesh), n / 20);
+}
+
+// Through the dome texture, 8 x 8 blocks that only the depth mesh covers are shaded as smooth
+// blocks of the dome with the mesh laid over them (or are the mesh alone where it covers every
+// pixel opaquely). They must match the 4 x 4 tiles, which evaluate every pixel exactly, as
+// closely as blocks without the mesh do (FidelityTest.SmoothTextureBlocksRenderWhatTheTilesRender):
+// a mesh left out, drawn twice or shifted by a pixel would differ all over its part of the view.
+TEST_F(DepthViewTest, SmoothBlocksUnderTheMeshRenderWhatTheTilesRender) {
+  auto textured = MakeTexturedRenderer();
+  ASSERT_NE(textured, nullptr);
+  const Frame f = MakeFrame(DiggingCycle::At(4.0), DepthNoiseModel{}, false, scene::DepthBvhUpdate::kNone, textured.get());
+  ASSERT_TRUE(f.state && f.depth);
+  auto front_high = scene::ViewPreset("front-high", 480, 272, 0.05);
+  ASSERT_TRUE(front_high.ok());
+  for (const auto& [name, view] : {std::pair{"side", SideView()}, std::pair{"front-high", *front_high}}) {
+    for (const scene::ArmStyle arm : {scene::ArmStyle::kSolid, scene::ArmStyle::kHidden}) {
+      SCOPED_TRACE(std::string(name) + (arm == scene::ArmStyle::kSolid ? " solid" : " hidden"));
+      scene::RenderOptions options;
+      options.dome = scene::DomeSampling::kTexture;
+      options.arm = arm;
+      options.depth.layers = scene::kDefaultDepthLayers;  // the surface and its translucent wireframe
+      cv::Mat blocks, tiles, no_mesh, diff;
+      scene::ViewCache cache_blocks, cache_tiles, cache_no_mesh;
+      textured->set_smooth_texture_blocks(true);
+      textured->Render(*f.state, view, options, &blocks, &cache_blocks);
+      textured->set_smooth_texture_blocks(false);
+      textured->Render(*f.state, view, options, &tiles, &cache_tiles);
+      textured->set_smooth_texture_blocks(true);
+      cv::absdiff(blocks, tiles, diff);
+      diff = diff.reshape(1);
+      const double mean = cv::mean(diff)[0];
+      const double over_two = static_cast<double>(cv::countNonZero(diff > 2)) / static_cast<double>(diff.total());
+      // The mesh is a good part of the view, so a wrong mesh over the blocks would show.
+      options.depth.layers = 0;
+      textured->Render(*f.state, view, options, &no_mesh, &cache_no_mesh);
+      cv::Mat mesh_diff;
+      cv::absdiff(blocks, no_mesh, mesh_diff);
+      cv::transform(mesh_diff, mesh_diff, cv::Matx13f(1, 1, 1));
+      const double mesh_share = static_cast<double>(cv::countNonZero(mesh_diff > 24)) / static_cast<double>(mesh_diff.total());
+      std::printf("%s: blocks vs tiles mean difference %.3f levels, %.4f %% over 2; the mesh changes %.1f %% of the view\n",
+                  name, mean, 100 * over_two, 100 * mesh_share);
+      EXPECT_GT(mesh_share, 0.02);  // 3.4 - 9.8 % measured
+      EXPECT_LT(mean, 0.05);
+      EXPECT_LT(over_two, 0.003);
+    }
+  }
 }
 
 // Seed 000 §4.3: the cloth's corners in the dome image and in the RGB-D data.
