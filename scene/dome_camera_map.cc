@@ -112,6 +112,30 @@ DomeCameraMap DomeCameraMap::Build(const DomeMesh& dome, const std::vector<RigCa
       bins.direction[slot] = dir;
       bins.ray_length[slot] = length;
     }
+    bins.bin_cone.assign(kBins, {});
+    for (int b = 0; b < kBins; ++b) {
+      const std::uint32_t first = bins.bin_start[b], last = bins.bin_start[b + 1];
+      if (first == last) continue;
+      CameraDirectionBins::BinCone& cone = bins.bin_cone[b];
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      float shortest = std::numeric_limits<float>::max();
+      for (std::uint32_t i = first; i < last; ++i) {
+        sum += bins.direction[i].cast<double>();
+        shortest = std::min(shortest, bins.ray_length[i]);
+      }
+      const Eigen::Vector3d axis = sum.normalized();
+      double widest = 0.0;
+      for (std::uint32_t i = first; i < last; ++i) {
+        widest = std::max(widest, std::acos(std::clamp(axis.dot(bins.direction[i].cast<double>()), -1.0, 1.0)));
+      }
+      // A bin spans about 2 degrees; the slack (1e-3 rad) covers float rounding in the pass's
+      // cosines, so that a bin it calls outside a cone has no vertex in the cone.
+      widest = std::min(widest + 1e-3, M_PI);
+      cone.axis = axis.cast<float>();
+      cone.cos_radius = static_cast<float>(std::cos(widest));
+      cone.sin_radius = static_cast<float>(std::sin(widest));
+      cone.min_ray_length = shortest;
+    }
   }
   return map;
 }

@@ -32,6 +32,16 @@ struct CameraDirectionBins {
   // Length of the occlusion ray: camera centre to the vertex, and for ground vertices on to
   // DomeOptions::occlusion_below_ground_m below the ground.
   std::vector<float> ray_length;
+  // Per bin, a cone around its vertices' directions (a unit axis and the cosine and sine of
+  // the widest angle from it to one of them, a little wider for rounding) and its shortest
+  // ray: the occlusion pass can then take or drop a bin whole when it lies wholly inside or
+  // outside an occluder's cone, testing vertex by vertex only where the cones' edges cross it.
+  struct BinCone {
+    Eigen::Vector3f axis = Eigen::Vector3f::UnitZ();
+    float cos_radius = 1.0f, sin_radius = 0.0f;
+    float min_ray_length = 0.0f;
+  };
+  std::vector<BinCone> bin_cone;  // kPolarBins * kAzimuthBins; meaningful for bins with vertices
 
   static int PolarBin(float polar_rad);
   static int AzimuthBin(float azimuth_rad);

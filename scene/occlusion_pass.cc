@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include <tbb/parallel_for.h>
 
@@ -12,7 +13,7 @@ using Bins = CameraDirectionBins;
 
 struct Cone {
   Eigen::Vector3f axis;  // unit
-  float cos_half_angle;
+  float cos_half_angle, sin_half_angle;
   float near_distance;   // distance from the camera to the sphere's near side
   bool contains_camera;
 };
@@ -123,6 +124,7 @@ OcclusionStats RunOcclusionPass(const DomeCameraMap& map, RTCScene occluders,
       const float half_angle = cone.contains_camera ? static_cast<float>(M_PI) : std::asin(s.radius / dist);
       cone.axis = cone.contains_camera ? Eigen::Vector3f::UnitZ() : Eigen::Vector3f(d / dist);
       cone.cos_half_angle = std::cos(half_angle);
+      cone.sin_half_angle = std::sin(half_angle);
       cone.near_distance = dist - s.radius;
       cones.push_back(cone);
       // Past 64 spheres the last bit stands for all the rest.
@@ -133,24 +135,53 @@ OcclusionStats RunOcclusionPass(const DomeCameraMap& map, RTCScene occluders,
     caster.scene = occluders;
     rtcInitIntersectContext(&caster.context);
     caster.blocked = &blocked[c];
+    // Per bin, each cone whose bits it carries either misses the bin's own cone (dropped),
+    // holds it whole (then only the ray's length decides: past the nearest such sphere's near
+    // side, a candidate), or crosses it (its test goes vertex by vertex).
+    std::vector<const Cone*> crossing;
+    crossing.reserve(cones.size());
     for (size_t b = 0; b < flags.size(); ++b) {
-      if (!flags[b]) continue;
-      for (std::uint32_t i = bins.bin_start[b]; i < bins.bin_start[b + 1]; ++i) {
+      const std::uint32_t first_vertex = bins.bin_start[b], end_vertex = bins.bin_start[b + 1];
+      if (!flags[b] || first_vertex == end_vertex) continue;
+      const Bins::BinCone& bin = bins.bin_cone[b];
+      float inside_near = std::numeric_limits<float>::infinity();
+      crossing.clear();
+      // Done as soon as a cone holds the bin and every ray of it reaches past its sphere.
+      bool all = false;
+      for (std::uint64_t bits = flags[b]; bits != 0 && !all; bits &= bits - 1) {
+        const int first = __builtin_ctzll(bits);
+        // Bit 63 stands for every sphere from 63 on.
+        const size_t last = first == 63 ? cones.size() : static_cast<size_t>(first) + 1;
+        for (size_t k = static_cast<size_t>(first); k < last && !all; ++k) {
+          const Cone& cone = cones[k];
+          if (cone.contains_camera) {
+            all = true;
+            break;
+          }
+          // The angle between the axes against the sum and the difference of the two cones'
+          // half angles, by their cosines (the sphere's cone is at most a hemisphere; the bin's
+          // under a right angle, so the sum stays under 180 degrees).
+          const float cos_between = bin.axis.dot(cone.axis);
+          if (bin.cos_radius > 0.0f &&
+              cos_between < cone.cos_half_angle * bin.cos_radius - cone.sin_half_angle * bin.sin_radius)
+            continue;
+          if (cone.cos_half_angle <= bin.cos_radius &&
+              cos_between >= cone.cos_half_angle * bin.cos_radius + cone.sin_half_angle * bin.sin_radius) {
+            inside_near = std::min(inside_near, cone.near_distance);
+            all = bin.min_ray_length > inside_near;
+            continue;
+          }
+          crossing.push_back(&cone);
+        }
+      }
+      if (!all && crossing.empty() && inside_near == std::numeric_limits<float>::infinity()) continue;
+      for (std::uint32_t i = first_vertex; i < end_vertex; ++i) {
         const Eigen::Vector3f& dir = bins.direction[i];
         const float dist = bins.ray_length[i];
-        bool candidate = false;
-        for (std::uint64_t bits = flags[b]; bits != 0 && !candidate; bits &= bits - 1) {
-          const int first = __builtin_ctzll(bits);
-          // Bit 63 stands for every sphere from 63 on.
-          const size_t last = first == 63 ? cones.size() : static_cast<size_t>(first) + 1;
-          for (size_t k = static_cast<size_t>(first); k < last; ++k) {
-            const Cone& cone = cones[k];
-            if (cone.contains_camera ||
-                (dist > cone.near_distance && dir.dot(cone.axis) >= cone.cos_half_angle)) {
-              candidate = true;
-              break;
-            }
-          }
+        bool candidate = all || dist > inside_near;
+        for (size_t k = 0; k < crossing.size() && !candidate; ++k) {
+          const Cone& cone = *crossing[k];
+          candidate = dist > cone.near_distance && dir.dot(cone.axis) >= cone.cos_half_angle;
         }
         if (candidate) caster.Add(center, dir, dist * (1.0f - 1e-4f), bins.vertex[i]);
       }

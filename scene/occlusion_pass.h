@@ -5,7 +5,9 @@
 // Culling: a vertex can only be hidden if its direction from the camera falls inside the cone
 // that one of the posed hull's bounding spheres subtends and it lies beyond the sphere's near
 // side. The cones select direction bins, so the vertices far from the arm's silhouette are
-// never touched. Surviving rays go to Embree in packets of 16.
+// never touched; a selected bin whose own cone (CameraDirectionBins::BinCone) lies wholly
+// inside or outside a sphere's cone is taken or dropped without a test per vertex. Surviving
+// rays go to Embree in packets of 16.
 #pragma once
 
 #include <cstdint>

@@ -1,5 +1,7 @@
 #include "scene/occlusion_pass.h"
 
+#include <cstdio>
+
 #include <gtest/gtest.h>
 
 #include "calib/calib_io.h"
@@ -102,6 +104,56 @@ TEST_F(OcclusionPassTest, CullingNeverChangesTheResult) {
   EXPECT_LT(a.rays_cast, b.rays_cast / 5);
   EXPECT_GT(a.rays_blocked, 100u);
   EXPECT_EQ(culled, unculled);
+}
+
+TEST_F(OcclusionPassTest, WholeBinsCastTheRaysTheVertexTestCasts) {
+  // The pass takes or drops a direction bin whole when the bin's own cone lies inside or
+  // outside a sphere's cone; it must cast exactly the rays that testing every vertex against
+  // every sphere selects (a vertex in the cone and beyond the sphere's near side), counted
+  // here in double precision over all vertices, flagged bins or not. Sets: a tight row of
+  // spheres, 90 small ones (more than the 64 bits that name spheres per bin), one that holds
+  // the left camera, and one under the ground whose cone holds ground vertices that end
+  // their rays before it.
+  std::vector<std::vector<BoundingSphere>> sets;
+  sets.emplace_back();
+  for (int i = 0; i < 6; ++i) sets.back().push_back({{2.5f, -0.25f + 0.5f * i, 1.2f}, 0.42f});
+  sets.emplace_back();
+  for (int i = 0; i < 90; ++i) {
+    sets.back().push_back({{1.0f + 0.07f * i, -2.0f + 0.045f * i, 0.5f + 0.02f * (i % 17)}, 0.05f + 0.003f * (i % 7)});
+  }
+  sets.push_back({{{0.2f, 2.1f, 3.0f}, 0.5f}, {{4.0f, 0.5f, 1.0f}, 0.8f}});
+  sets.push_back({{{2.0f, 0.0f, -4.0f}, 1.5f}});
+  const BoxOccluder box = MakeBox({3.0f, 0.0f, 1.5f}, {1.0f, 1.0f, 1.0f});
+  ScenePtr scene = device_->MakeTriangleScene(box.positions, box.indices);
+  for (size_t set = 0; set < sets.size(); ++set) {
+    SCOPED_TRACE(set);
+    std::vector<CameraMask> mask;
+    const OcclusionStats stats = RunOcclusionPass(map_, scene.get(), sets[set], &mask);
+    std::uint64_t expected = 0, in_cones = 0;
+    for (size_t c = 0; c < map_.bins.size(); ++c) {
+      const CameraDirectionBins& bins = map_.bins[c];
+      const Eigen::Vector3d centre = map_.camera_centers[c].cast<double>();
+      for (size_t i = 0; i < bins.vertex.size(); ++i) {
+        const Eigen::Vector3d dir = bins.direction[i].cast<double>();
+        bool candidate = false, in_cone = false;
+        for (const BoundingSphere& s : sets[set]) {
+          const Eigen::Vector3d d = s.center.cast<double>() - centre;
+          const double dist = d.norm(), r = s.radius;
+          const bool inside = dist <= r || dir.dot(d / dist) >= std::cos(std::asin(r / dist));
+          in_cone = in_cone || inside;
+          candidate = candidate || dist <= r || (inside && bins.ray_length[i] > dist - r);
+        }
+        expected += candidate;
+        in_cones += in_cone;
+      }
+    }
+    EXPECT_GT(in_cones, 100u);
+    std::printf("sphere set %zu: %llu rays cast, %llu by the vertex test, of %llu in the cones\n", set,
+                static_cast<unsigned long long>(stats.rays_cast), static_cast<unsigned long long>(expected),
+                static_cast<unsigned long long>(in_cones));
+    // Rounding at a cone's very edge may go either way, for a vertex or two.
+    EXPECT_NEAR(static_cast<double>(stats.rays_cast), static_cast<double>(expected), 2.0 + 1e-3 * expected);
+  }
 }
 
 TEST_F(OcclusionPassTest, StaticMapKeepsOnlyWhatTheCameraImages) {
