@@ -78,7 +78,12 @@ bool Feed(scene::DepthMeshUpdater& updater, int count, std::int64_t* capture_us,
 }
 
 const char* ModeName(scene::DepthBvhUpdate mode) {
-  return mode == scene::DepthBvhUpdate::kRefit ? "refit" : "rebuild";
+  switch (mode) {
+    case scene::DepthBvhUpdate::kRefit: return "refit";
+    case scene::DepthBvhUpdate::kRebuild: return "rebuild";
+    case scene::DepthBvhUpdate::kNone: return "none";
+  }
+  return "?";
 }
 
 // The whole per-frame path as the pipeline runs it: validation, forward kinematics, mesh,

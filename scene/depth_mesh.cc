@@ -255,6 +255,9 @@ absl::StatusOr<std::unique_ptr<DepthMeshGeometry>> DepthMeshGeometry::Create(std
     return absl::InvalidArgumentError(absl::StrCat("depth mesh capacity of ", max_vertices, " vertices and ",
                                                    max_triangles, " triangles is out of range"));
   }
+  if (mode == DepthBvhUpdate::kNone) {
+    return absl::InvalidArgumentError("a depth mesh geometry needs a BVH update mode (refit or rebuild), not none");
+  }
   std::unique_ptr<DepthMeshGeometry> g(new DepthMeshGeometry());
   g->device_ = std::move(device);
   g->mode_ = mode;

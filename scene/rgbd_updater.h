@@ -1,5 +1,6 @@
-// Per-machine RGB-D state: turns each depth frame into a published, immutable depth mesh with
-// its Embree scene, and decides how long a mesh stays on screen when frames go bad.
+// Per-machine RGB-D state: turns each depth frame into a published, immutable depth mesh (with
+// its Embree scene unless the updater was made with DepthBvhUpdate::kNone), and decides how
+// long a mesh stays on screen when frames go bad.
 //
 // The rule for the last good mesh:
 //   - a frame that builds becomes the current mesh;
@@ -11,7 +12,7 @@
 // The machine's clock (the clock of capture and joint times) is the only clock here: callers
 // pass `now_us`, so the rule is testable and replayable.
 //
-// Published meshes are shared with readers (renderers tracing the scene while the next frame is
+// Published meshes are shared with readers (renderers drawing them while the next frame is
 // built). Update never touches a published mesh a reader still holds: it builds into a pooled
 // one nobody else references, so in steady state (readers let go within a frame or two) it
 // allocates nothing. The updater itself is not thread-safe: one pipeline thread calls Update and

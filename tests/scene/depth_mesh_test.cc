@@ -385,6 +385,9 @@ TEST(DepthMeshGeometry, RefitAndRebuildTraceTheSameChangingMeshes) {
   auto refit = DepthMeshGeometry::Create(*device, max_vertices, max_triangles, DepthBvhUpdate::kRefit);
   auto rebuild = DepthMeshGeometry::Create(*device, max_vertices, max_triangles, DepthBvhUpdate::kRebuild);
   ASSERT_TRUE(refit.ok() && rebuild.ok());
+  // kNone means no Embree scene at all (DepthMeshUpdater makes no geometry): not a geometry mode.
+  EXPECT_EQ(DepthMeshGeometry::Create(*device, max_vertices, max_triangles, DepthBvhUpdate::kNone).status().code(),
+            absl::StatusCode::kInvalidArgument);
   std::mt19937 rng(3);
   DepthMesh mesh;
   for (int f = 0; f < 6; ++f) {

@@ -109,11 +109,12 @@ TEST_F(OcclusionPassTest, CullingNeverChangesTheResult) {
 TEST_F(OcclusionPassTest, WholeBinsCastTheRaysTheVertexTestCasts) {
   // The pass takes or drops a direction bin whole when the bin's own cone lies inside or
   // outside a sphere's cone; it must cast exactly the rays that testing every vertex against
-  // every sphere selects (a vertex in the cone and beyond the sphere's near side), counted
-  // here in double precision over all vertices, flagged bins or not. Sets: a tight row of
+  // every sphere selects (a vertex in the cone and beyond the sphere's near side), selected
+  // here in double precision over all vertices, flagged bins or not. A 1 cm cube around each
+  // camera blocks every ray cast, so the mask names each cast ray. Sets: a tight row of
   // spheres, 90 small ones (more than the 64 bits that name spheres per bin), one that holds
-  // the left camera, and one under the ground whose cone holds ground vertices that end
-  // their rays before it.
+  // the left camera, one under the ground whose cone holds ground vertices that end their rays
+  // before it, and a large one whose near side falls among the rays' ends within its bins.
   std::vector<std::vector<BoundingSphere>> sets;
   sets.emplace_back();
   for (int i = 0; i < 6; ++i) sets.back().push_back({{2.5f, -0.25f + 0.5f * i, 1.2f}, 0.42f});
@@ -123,13 +124,22 @@ TEST_F(OcclusionPassTest, WholeBinsCastTheRaysTheVertexTestCasts) {
   }
   sets.push_back({{{0.2f, 2.1f, 3.0f}, 0.5f}, {{4.0f, 0.5f, 1.0f}, 0.8f}});
   sets.push_back({{{2.0f, 0.0f, -4.0f}, 1.5f}});
-  const BoxOccluder box = MakeBox({3.0f, 0.0f, 1.5f}, {1.0f, 1.0f, 1.0f});
-  ScenePtr scene = device_->MakeTriangleScene(box.positions, box.indices);
+  sets.push_back({{{7.0f, 0.5f, -3.0f}, 3.0f}});
+  BoxOccluder cubes;
+  for (const Eigen::Vector3f& centre : map_.camera_centers) {
+    const BoxOccluder cube = MakeBox(centre, {0.01f, 0.01f, 0.01f});
+    const auto first = static_cast<std::uint32_t>(cubes.positions.size());
+    cubes.positions.insert(cubes.positions.end(), cube.positions.begin(), cube.positions.end());
+    for (std::uint32_t i : cube.indices) cubes.indices.push_back(first + i);
+  }
+  ScenePtr scene = device_->MakeTriangleScene(cubes.positions, cubes.indices);
   for (size_t set = 0; set < sets.size(); ++set) {
     SCOPED_TRACE(set);
     std::vector<CameraMask> mask;
     const OcclusionStats stats = RunOcclusionPass(map_, scene.get(), sets[set], &mask);
-    std::uint64_t expected = 0, in_cones = 0;
+    EXPECT_EQ(stats.rays_blocked, stats.rays_cast);  // the cubes block every ray
+    std::vector<CameraMask> expected = map_.static_mask;
+    std::uint64_t selected = 0, in_cones = 0, short_of_sphere = 0;
     for (size_t c = 0; c < map_.bins.size(); ++c) {
       const CameraDirectionBins& bins = map_.bins[c];
       const Eigen::Vector3d centre = map_.camera_centers[c].cast<double>();
@@ -143,16 +153,23 @@ TEST_F(OcclusionPassTest, WholeBinsCastTheRaysTheVertexTestCasts) {
           in_cone = in_cone || inside;
           candidate = candidate || dist <= r || (inside && bins.ray_length[i] > dist - r);
         }
-        expected += candidate;
         in_cones += in_cone;
+        short_of_sphere += in_cone && !candidate;
+        if (candidate) {
+          ++selected;
+          expected[bins.vertex[i]] &= static_cast<CameraMask>(~(1u << c));
+        }
       }
     }
-    EXPECT_GT(in_cones, 100u);
-    std::printf("sphere set %zu: %llu rays cast, %llu by the vertex test, of %llu in the cones\n", set,
-                static_cast<unsigned long long>(stats.rays_cast), static_cast<unsigned long long>(expected),
-                static_cast<unsigned long long>(in_cones));
-    // Rounding at a cone's very edge may go either way, for a vertex or two.
-    EXPECT_NEAR(static_cast<double>(stats.rays_cast), static_cast<double>(expected), 2.0 + 1e-3 * expected);
+    size_t differing = 0;
+    for (size_t v = 0; v < mask.size(); ++v) differing += __builtin_popcount(mask[v] ^ expected[v]);
+    std::printf("sphere set %zu: %llu rays cast, %llu selected vertex by vertex (of %llu in the cones, %llu short of "
+                "their sphere), %zu vertex-camera pairs differ\n",
+                set, static_cast<unsigned long long>(stats.rays_cast), static_cast<unsigned long long>(selected),
+                static_cast<unsigned long long>(in_cones), static_cast<unsigned long long>(short_of_sphere), differing);
+    EXPECT_GT(in_cones, 100u);  // each set reaches many vertices
+    // Rounding at a cone's very edge may go either way, for a pair or two.
+    EXPECT_LE(differing, 2u);
   }
 }
 
