@@ -116,6 +116,25 @@ void BM_PrepareFrame(benchmark::State& state) {
 }
 BENCHMARK(BM_PrepareFrame)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
+// The half of PrepareFrame that waits for the decoded images (Renderer::FinishFrame): on the
+// pipeline's critical path between the last decode and the first view of a sensor state.
+// half_images:1 as the daemon decodes with decode_scale 2.
+void BM_FinishFrame(benchmark::State& state) {
+  World& w = GetWorld();
+  std::vector<cv::Mat> images = w.images;
+  if (state.range(0) != 0) {
+    for (cv::Mat& img : images) cv::resize(img, img, cv::Size((img.cols + 1) / 2, (img.rows + 1) / 2), 0, 0, cv::INTER_AREA);
+  }
+  for (auto _ : state) {
+    state.PauseTiming();
+    auto posed = w.renderer->PoseFrame(w.angles);
+    state.ResumeTiming();
+    auto frame = w.renderer->FinishFrame(*std::move(posed), images);
+    benchmark::DoNotOptimize(frame);
+  }
+}
+BENCHMARK(BM_FinishFrame)->Arg(0)->Arg(1)->ArgName("half_images")->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
 void BM_RenderProposed1280x720(benchmark::State& state) {
   World& w = GetWorld();
   auto view = scene::ViewPreset(state.range(0) ? "birdseye" : "rear", 1280, 720);

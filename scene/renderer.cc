@@ -699,6 +699,9 @@ absl::StatusOr<std::shared_ptr<FrameState>> Renderer::PoseFrame(const JointAngle
   frame->occluder_scene = device_->MakeInstanceScene(machine_scenes_->Instances(frame->upper_from_links, occluder, true));
   frame->occlusion = RunOcclusionPass(map_, frame->occluder_scene.get(),
                                       PosedOccluderSpheres(*machine_scenes_, frame->upper_from_links), &frame->vertex_mask);
+  // Here rather than in FinishFrame, which waits for the images: a camera found unusable
+  // there only clears its bit, and a triangle's AND of its vertices' masks clears it alike.
+  frame->triangle_mask = TriangleMasks(dome_.indices, frame->vertex_mask);
   if (texture_) {
     frame->machine_positions.resize(machine_first_vertex_.back());
     for (size_t l = 0; l < machine_->links().size(); ++l) {
@@ -721,10 +724,10 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::FinishFrame(std::sha
   const CameraMask all = static_cast<CameraMask>((1u << std::min<size_t>(rig_.cameras.size(), kMaxCameras)) - 1);
   if ((usable & all) != all) {
     for (CameraMask& m : frame->vertex_mask) m &= usable;
+    for (CameraMask& m : frame->triangle_mask) m &= usable;
     frame->conventional_triangle_mask = fov_triangle_mask_;
     for (CameraMask& m : frame->conventional_triangle_mask) m &= usable;
   }
-  frame->triangle_mask = TriangleMasks(dome_.indices, frame->vertex_mask);
   frame->images = std::move(images);
   frame->mips.resize(frame->images.size());
   frame->base_level = std::move(base_level);

@@ -167,9 +167,9 @@ class Renderer {
                                                                  std::shared_ptr<const DepthMeshFrame> depth = nullptr) const;
   // PrepareFrame in two halves, for a caller that decodes the images meanwhile: PoseFrame
   // needs only the joint angles (validation, forward kinematics, the top-level scenes, the
-  // occlusion pass), FinishFrame adds the images, the usable cameras' masks, the pyramids and
-  // the depth mesh, with PrepareFrame's errors for them. PrepareFrame is the one after the
-  // other, the images checked first. A posed frame is finished once.
+  // occlusion pass and its triangle masks), FinishFrame adds the images, the usable cameras'
+  // masks, the pyramids and the depth mesh, with PrepareFrame's errors for them. PrepareFrame
+  // is the one after the other, the images checked first. A posed frame is finished once.
   absl::StatusOr<std::shared_ptr<FrameState>> PoseFrame(const JointAngles& angles) const;
   absl::StatusOr<std::shared_ptr<const FrameState>> FinishFrame(std::shared_ptr<FrameState> posed,
                                                                 std::vector<cv::Mat> images, CameraMask usable = 0xFF,

@@ -163,6 +163,20 @@ TEST_F(FidelityTest, PosingAndFinishingMakeWhatPrepareFrameMakes) {
   EXPECT_EQ(a.base_level, b.base_level);
   EXPECT_EQ(a.usable_cameras, b.usable_cameras);
   EXPECT_FALSE(b.conventional_triangle_mask.empty());  // camera 1 is out
+  // A triangle keeps a camera where all three of its vertices do (the posing computes the
+  // triangles' masks before the usable cameras are known, and the finishing clears theirs).
+  const std::vector<std::uint32_t>& tri = renderer_->dome().indices;
+  ASSERT_EQ(b.triangle_mask.size(), tri.size() / 3);
+  size_t wrong_triangles = 0, with_camera_1 = 0, with_camera_0 = 0;
+  for (size_t t = 0; t < b.triangle_mask.size(); ++t) {
+    const scene::CameraMask m = b.vertex_mask[tri[3 * t]] & b.vertex_mask[tri[3 * t + 1]] & b.vertex_mask[tri[3 * t + 2]];
+    wrong_triangles += b.triangle_mask[t] != m;
+    with_camera_1 += (b.triangle_mask[t] & 0b10) != 0;
+    with_camera_0 += (b.triangle_mask[t] & 0b01) != 0;
+  }
+  EXPECT_EQ(wrong_triangles, 0u);
+  EXPECT_EQ(with_camera_1, 0u);
+  EXPECT_GT(with_camera_0, b.triangle_mask.size() / 10);
   auto view = scene::ViewPreset("rear", 400, 240);
   ASSERT_TRUE(view.ok());
   for (const scene::RenderMode mode : {scene::RenderMode::kProposed, scene::RenderMode::kConventional}) {
