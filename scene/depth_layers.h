@@ -150,10 +150,15 @@ int DepthGridLevel(const DepthMesh& mesh, const VirtualCamera& view, const Eigen
 float DepthGridSidePx(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh);
 int DepthGridLevel(const DepthMesh& mesh, float side_px, float max_px);
 
-// `rgba` (DepthLayerImage::rgba) over `behind`, in place.
+// `rgba` (DepthLayerImage::rgba) over `behind`, in place. An opaque pixel replaces `behind`
+// without reading it (a caller may leave it unset there).
 inline void CompositeDepthLayer(std::uint32_t rgba, std::uint8_t* behind) {
   const int a = static_cast<int>(rgba >> 24);
   if (a == 0) return;
+  if (a == 0xFF) {
+    behind[0] = rgba & 0xFF; behind[1] = (rgba >> 8) & 0xFF; behind[2] = (rgba >> 16) & 0xFF;
+    return;
+  }
   for (int ch = 0; ch < 3; ++ch) {
     const int over = static_cast<int>((rgba >> (8 * ch)) & 0xFF);
     behind[ch] = static_cast<std::uint8_t>(std::min(255, over + ((255 - a) * behind[ch] + 127) / 255));

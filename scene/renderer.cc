@@ -772,10 +772,9 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
   DepthLayerImage offline_depth;
   if (frame.depth && options.depth.layers != 0) {
     DepthLayerImage* target = cache ? &cache->depth_layer : &offline_depth;
-    // Offline (no cache) the mesh is traced, if it has a BVH to trace.
+    // Offline (no cache) the mesh is traced, if it has a BVH to trace (Draw rasterises it if not).
     target->Draw(*frame.depth, frame.upper_from_depth_mesh, view, upper_from_view, options.depth,
-                 cache || !frame.depth->traceable() ? DepthLayerImage::Method::kRaster
-                                                    : DepthLayerImage::Method::kTrace);
+                 cache ? DepthLayerImage::Method::kRaster : DepthLayerImage::Method::kTrace);
     if (target->drawn()) depth = target;
   }
   auto finish = [&] {
@@ -1145,8 +1144,8 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
         return;
       }
       const std::uint32_t over = depth->rgba(static_cast<size_t>(y0 + i / kTile) * view.width + x0 + i % kTile);
-      if ((over >> 24) == 0xFF) {
-        out[0] = over & 0xFF; out[1] = (over >> 8) & 0xFF; out[2] = (over >> 16) & 0xFF;
+      if ((over >> 24) == 0xFF) {  // the dome is not seen
+        CompositeDepthLayer(over, out);
         return;
       }
       shade_dome(i, out);
@@ -1265,20 +1264,12 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
         }
       return opaque == B * B ? Cover::kDepthEverywhere : drawn != 0 ? Cover::kDepth : Cover::kNothing;
     };
-    // The depth mesh's pixels of a block over what is in `rgb`: opaque ones replace it (and
-    // need nothing there), the others blend over it (CompositeDepthLayer leaves uncovered ones).
+    // The depth mesh's pixels of a block over what is in `rgb` (opaque ones need nothing there).
     auto composite_depth = [&](int x0, int y0) {
       for (int y = y0; y < y0 + B; ++y) {
         std::uint8_t* out = rgb->ptr<std::uint8_t>(y) + 3 * x0;
         const size_t first = static_cast<size_t>(y) * view.width + x0;
-        for (int x = 0; x < B; ++x, out += 3) {
-          const std::uint32_t over = depth->rgba(first + x);
-          if ((over >> 24) == 0xFF) {
-            out[0] = over & 0xFF; out[1] = (over >> 8) & 0xFF; out[2] = (over >> 16) & 0xFF;
-          } else {
-            CompositeDepthLayer(over, out);
-          }
-        }
+        for (int x = 0; x < B; ++x) CompositeDepthLayer(depth->rgba(first + x), out + 3 * x);
       }
     };
     const int blocks_x = (view.width + B - 1) / B, blocks_y = (view.height + B - 1) / B;
@@ -1493,8 +1484,8 @@ void Renderer::RenderCached(const FrameState& frame, const RenderOptions& option
       return;
     }
     const std::uint32_t over = depth->rgba(pixel);
-    if ((over >> 24) == 0xFF) {
-      out[0] = over & 0xFF; out[1] = (over >> 8) & 0xFF; out[2] = (over >> 16) & 0xFF;
+    if ((over >> 24) == 0xFF) {  // the dome is not seen
+      CompositeDepthLayer(over, out);
       return;
     }
     shade_dome(pixel, out);

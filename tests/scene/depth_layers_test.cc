@@ -460,6 +460,11 @@ TEST(DepthLayers, CompositeIsPremultipliedOver) {
   EXPECT_NEAR(behind[0], 100, 1);
   EXPECT_NEAR(behind[1], 128 + 50, 1);
   EXPECT_EQ(behind[2], 0);
+  // Opaque replaces it.
+  CompositeDepthLayer((255u << 24) | (30u << 16) | (20u << 8) | 10u, behind);
+  EXPECT_EQ(behind[0], 10);
+  EXPECT_EQ(behind[1], 20);
+  EXPECT_EQ(behind[2], 30);
 }
 
 TEST(HeightLegend, DrawsTheColourMapBottomLeft) {
