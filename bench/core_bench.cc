@@ -170,27 +170,32 @@ BENCHMARK(BM_RenderProposed1280x720Cached)
     ->Unit(benchmark::kMillisecond)
     ->MinTime(2.0);
 
-// A viewer whose viewpoint moves every frame (an operator dragging the view): the rear view
-// circling the swing axis by 1 degree per frame, so every frame rebuilds the view cache.
-scene::VirtualCamera OrbitView(const scene::VirtualCamera& start, int step) {
+// A viewer whose viewpoint moves every frame (an operator dragging the view): `start` turned
+// about the swing axis by 1 degree per frame, back and forth between -10 and +10 degrees, so
+// that every frame is a new view but the frames keep showing what `start` shows, however many
+// iterations a run takes (a full circle would average views the benchmark does not name, in a
+// share that changes with the iteration count).
+scene::VirtualCamera SwayView(const scene::VirtualCamera& start, int step) {
+  const int phase = step % 40;
+  const int degrees = phase < 20 ? phase - 10 : 30 - phase;
   scene::VirtualCamera v = start;
-  v.parent_from_view = Eigen::AngleAxisd(step * M_PI / 180.0, Eigen::Vector3d::UnitZ()) * start.parent_from_view;
+  v.parent_from_view = Eigen::AngleAxisd(degrees * M_PI / 180.0, Eigen::Vector3d::UnitZ()) * start.parent_from_view;
   return v;
 }
 
-// Frames of a viewer circling from `start`, one degree per frame.
+// Frames of a viewer swaying about `start` (SwayView).
 void RunMovingView(benchmark::State& state, const scene::Renderer& renderer, const scene::FrameState& frame,
                    const scene::VirtualCamera& start) {
   cv::Mat rgb;
   scene::ViewCache cache;
   int step = 0;
   for (auto _ : state) {
-    renderer.Render(frame, OrbitView(start, ++step), {}, &rgb, &cache);
+    renderer.Render(frame, SwayView(start, ++step), {}, &rgb, &cache);
     benchmark::DoNotOptimize(rgb.data);
   }
 }
 
-// A moving viewer circling from `start`, shading the dome from the frame's texture. `cold`
+// A moving viewer swaying about `start`, shading the dome from the frame's texture. `cold`
 // gives every frame a new sensor frame whose texture nothing has blended yet (the worst case:
 // one view per sensor frame); otherwise it renders from one frame whose texture the first
 // iteration blended (the cost of each further view of the frame).
@@ -211,7 +216,7 @@ void RunMovingTexture(benchmark::State& state, const scene::VirtualCamera& start
       frame = *w.textured->PrepareFrame(w.angles, images, 0xFF, depth);
       state.ResumeTiming();
     }
-    w.textured->Render(*frame, OrbitView(start, ++step), options, &rgb, &cache);
+    w.textured->Render(*frame, SwayView(start, ++step), options, &rgb, &cache);
     benchmark::DoNotOptimize(rgb.data);
     tiles = frame->texture[0]->tiles_filled();
   }
@@ -439,7 +444,7 @@ void PrintRatios() {
   const double cached = time_ms([&] { w.renderer->Render(*w.frame, *view, {}, &rgb, &cache); }, 50);
   int step = 0;
   scene::ViewCache moving_cache;
-  const double moving = time_ms([&] { w.renderer->Render(*w.frame, OrbitView(*view, ++step), {}, &rgb, &moving_cache); }, 20);
+  const double moving = time_ms([&] { w.renderer->Render(*w.frame, SwayView(*view, ++step), {}, &rgb, &moving_cache); }, 20);
   // The daemon's default: the dome texture. Warm: the frame's tiles are blended already (the
   // second and later views of a sensor frame); cold: a new frame per view, its tiles blended
   // by the view (PrepareFrame outside the timing).
@@ -447,12 +452,12 @@ void PrintRatios() {
   textured.dome = scene::DomeSampling::kTexture;
   std::shared_ptr<const scene::FrameState> tex_frame = *w.textured->PrepareFrame(w.angles, w.images);
   scene::ViewCache tex_cache;
-  const double texture_warm = time_ms([&] { w.textured->Render(*tex_frame, OrbitView(*view, ++step), textured, &rgb, &tex_cache); }, 30);
+  const double texture_warm = time_ms([&] { w.textured->Render(*tex_frame, SwayView(*view, ++step), textured, &rgb, &tex_cache); }, 30);
   double texture_cold = 0.0;
   for (int i = 0; i < 10; ++i) {
     tex_frame = *w.textured->PrepareFrame(w.angles, w.images);
     const auto t0 = Clock::now();
-    w.textured->Render(*tex_frame, OrbitView(*view, ++step), textured, &rgb, &tex_cache);
+    w.textured->Render(*tex_frame, SwayView(*view, ++step), textured, &rgb, &tex_cache);
     texture_cold += std::chrono::duration<double, std::milli>(Clock::now() - t0).count() / 10.0;
   }
   scene::JpegCodec codec;
