@@ -253,6 +253,29 @@ void BM_RenderMovingTextureWithDepth1280x720(benchmark::State& state) {
 BENCHMARK(BM_RenderMovingTextureWithDepth1280x720)->ArgsProduct({{0, 1}, {0, 1}})->ArgNames({"front_high", "cold"})
     ->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
+// What excaview-bench's viewers see (bench/harness_main.cc, ViewAt): a 70 degree pinhole 13 m
+// from the swing axis and 6 m up, facing it, at `angle` degrees around it from behind the
+// machine (the harness circles at 20 degrees a second), through the texture with the depth mesh.
+scene::VirtualCamera HarnessView(double angle_deg) {
+  const double a = M_PI + angle_deg * M_PI / 180.0;
+  constexpr double kRadius = 13.0, kHeight = 6.0;
+  scene::VirtualCamera view;
+  view.width = 1280;
+  view.height = 720;
+  view.frame = scene::ViewFrame::kBase;
+  view.projection = scene::Projection::kPinhole;
+  view.horizontal_fov_deg = 70.0;
+  view.parent_from_view = scene::OpticalFromBodyPose({kRadius * std::cos(a), kRadius * std::sin(a), kHeight},
+                                                     {0.0, std::atan2(kHeight - 1.0, kRadius), a + M_PI});
+  return view;
+}
+void BM_RenderHarnessView1280x720(benchmark::State& state) {
+  World& w = GetWorld();
+  RunMovingTexture(state, HarnessView(static_cast<double>(state.range(0))), state.range(1) != 0, w.images, w.depth);
+}
+BENCHMARK(BM_RenderHarnessView1280x720)->ArgsProduct({{0, 90, 180}, {0, 1}})->ArgNames({"angle", "cold"})
+    ->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
 // How the daemon's default path grows with output pixels: the moving rear view through the
 // texture at four sizes (16:9), on a frame already blended and on a new one.
 void BM_RenderMovingTextureBySize(benchmark::State& state) {
