@@ -30,9 +30,14 @@ target_link_libraries(excaview_scene
 # every x86-64 server CPU since about 2009) when the compiler targets them; elsewhere they fall
 # back to plain C++. EXCAVIEW_PORTABLE builds the fallbacks on x86-64 too, so that the tests
 # can hold them to what the vector code draws.
+# The two files get the v2 instruction sets added, not -march=x86-64-v2: a -march here would
+# override one given for the whole build (-march=native in CMAKE_CXX_FLAGS, say), and with
+# AVX in the other files and not in these, Eigen's fixed-size types would differ in
+# alignment between them: the program then hands structs across files in two layouts.
 option(EXCAVIEW_PORTABLE "Plain C++ instead of the SSSE3/SSE4.1 paths (to test the fallbacks)" OFF)
 include(CheckCXXCompilerFlag)
-check_cxx_compiler_flag(-march=x86-64-v2 EXCAVIEW_HAS_X86_64_V2)
+set(EXCAVIEW_X86_64_V2_FLAGS -mssse3 -msse4.1 -msse4.2 -mpopcnt)
+check_cxx_compiler_flag("${EXCAVIEW_X86_64_V2_FLAGS}" EXCAVIEW_HAS_X86_64_V2)
 if(EXCAVIEW_HAS_X86_64_V2 AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64" AND NOT EXCAVIEW_PORTABLE)
-  set_source_files_properties(renderer.cc dome_raster.cc PROPERTIES COMPILE_OPTIONS -march=x86-64-v2)
+  set_source_files_properties(renderer.cc dome_raster.cc PROPERTIES COMPILE_OPTIONS "${EXCAVIEW_X86_64_V2_FLAGS}")
 endif()
