@@ -18,6 +18,7 @@
 #include <opencv2/imgproc.hpp>
 #include <tbb/global_control.h>
 
+#include "bench/harness_orbit.h"
 #include "scene/image_io.h"
 #include "scene/renderer.h"
 #include "scene/rgbd_updater.h"
@@ -253,20 +254,18 @@ void BM_RenderMovingTextureWithDepth1280x720(benchmark::State& state) {
 BENCHMARK(BM_RenderMovingTextureWithDepth1280x720)->ArgsProduct({{0, 1}, {0, 1}})->ArgNames({"front_high", "cold"})
     ->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
-// What excaview-bench's viewers see (bench/harness_main.cc, ViewAt): a 70 degree pinhole 13 m
-// from the swing axis and 6 m up, facing it, at `angle` degrees around it from behind the
-// machine (the harness circles at 20 degrees a second), through the texture with the depth mesh.
+// What excaview-bench's viewers see (bench/harness_orbit.h), at `angle` degrees around the
+// swing axis from behind the machine (the harness circles at 20 degrees a second), through
+// the texture with the depth mesh.
 scene::VirtualCamera HarnessView(double angle_deg) {
-  const double a = M_PI + angle_deg * M_PI / 180.0;
-  constexpr double kRadius = 13.0, kHeight = 6.0;
+  const bench::HarnessViewpoint p = bench::HarnessViewpointAt(M_PI + angle_deg * M_PI / 180.0);
   scene::VirtualCamera view;
   view.width = 1280;
   view.height = 720;
   view.frame = scene::ViewFrame::kBase;
   view.projection = scene::Projection::kPinhole;
-  view.horizontal_fov_deg = 70.0;
-  view.parent_from_view = scene::OpticalFromBodyPose({kRadius * std::cos(a), kRadius * std::sin(a), kHeight},
-                                                     {0.0, std::atan2(kHeight - 1.0, kRadius), a + M_PI});
+  view.horizontal_fov_deg = bench::HarnessViewpoint::kHorizontalFovDeg;
+  view.parent_from_view = scene::OpticalFromBodyPose({p.x_m, p.y_m, p.z_m}, {p.roll_rad, p.pitch_rad, p.yaw_rad});
   return view;
 }
 void BM_RenderHarnessView1280x720(benchmark::State& state) {

@@ -33,6 +33,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "bench/harness_orbit.h"
 #include "excaview/v1/excaview.grpc.pb.h"
 #include "tools/cli_args.h"
 
@@ -234,15 +235,17 @@ v1::ViewRequest ViewAt(const LoadOptions& o, int viewer, int viewers, double t_s
   r.set_mode(o.mode);
   r.set_arm(o.arm);
   r.set_max_fps(o.max_fps);
-  r.set_horizontal_fov_deg(70.0);
-  constexpr double kRadius = 13.0, kHeight = 6.0, kRate = 20.0 * M_PI / 180.0;
+  r.set_horizontal_fov_deg(HarnessViewpoint::kHorizontalFovDeg);
+  constexpr double kRate = 20.0 * M_PI / 180.0;
   const double a = 2.0 * M_PI * viewer / std::max(1, viewers) + M_PI + (o.orbit ? kRate * t_s : 0.0);
+  const HarnessViewpoint v = HarnessViewpointAt(a);
   v1::ViewPose* p = r.mutable_pose();
-  p->set_x_m(kRadius * std::cos(a));
-  p->set_y_m(kRadius * std::sin(a));
-  p->set_z_m(kHeight);
-  p->set_yaw_rad(a + M_PI);  // towards the swing axis
-  p->set_pitch_rad(std::atan2(kHeight - 1.0, kRadius));
+  p->set_x_m(v.x_m);
+  p->set_y_m(v.y_m);
+  p->set_z_m(v.z_m);
+  p->set_roll_rad(v.roll_rad);
+  p->set_pitch_rad(v.pitch_rad);
+  p->set_yaw_rad(v.yaw_rad);
   return r;
 }
 
