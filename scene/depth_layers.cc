@@ -47,10 +47,35 @@ bool CrossPlane(const Eigen::Vector3f& p0, const Eigen::Vector3f& p1, const Eige
 struct PlaneForms {
   float f1[3], f2[3], ft[3], d[3];
 
-  // False for a degenerate triangle, or an orthographic view edge-on to its plane. In double:
-  // the forms subtract terms about (distance / triangle size) times larger than their result.
+  // False for a degenerate triangle, or an orthographic view edge-on to its plane.
   bool Set(const Eigen::Vector3f& p0, const Eigen::Vector3f& p1, const Eigen::Vector3f& p2, bool pinhole, float focal,
            float mpp) {
+    if (pinhole) {
+      // The ray's points s D, D = (u, v, focal), meet the plane n . p = c at s = c / (n . D),
+      // where b1 = ((e2 x p0) . D) / (n . D) and b2 = ((p0 x e1) . D) / (n . D). In this form
+      // no term is much larger than the result (the general one, below, subtracts terms
+      // about distance / triangle size times larger and needs double), so floats do: the
+      // edges of nearby corners subtract exactly.
+      const Eigen::Vector3f e1 = p1 - p0, e2 = p2 - p0;
+      const Eigen::Vector3f n = e1.cross(e2);
+      const float nn = n.squaredNorm();
+      if (!(nn > 0.0f) || !std::isfinite(nn)) return false;
+      const Eigen::Vector3f a[2] = {e2.cross(p0), p0.cross(e1)};
+      float* f[2] = {f1, f2};
+      for (int i = 0; i < 2; ++i) {
+        f[i][0] = a[i].x();
+        f[i][1] = a[i].y();
+        f[i][2] = a[i].z() * focal;
+      }
+      d[0] = n.x();
+      d[1] = n.y();
+      d[2] = n.z() * focal;
+      ft[0] = ft[1] = 0.0f;
+      ft[2] = n.dot(p0);
+      return true;
+    }
+    // In double: these forms subtract terms about (distance / triangle size) times larger
+    // than their result.
     const Eigen::Vector3d q0 = p0.cast<double>();
     const Eigen::Vector3d e1 = p1.cast<double>() - q0, e2 = p2.cast<double>() - q0;
     const Eigen::Vector3d n = e1.cross(e2);
@@ -61,21 +86,6 @@ struct PlaneForms {
     float* f[2] = {f1, f2};
     const double c = n.dot(q0);
     const double inv_nn = 1.0 / nn;
-    if (pinhole) {
-      // The ray's points s D, D = (u, v, focal): s = c / (n . D).
-      for (int i = 0; i < 2; ++i) {
-        const Eigen::Vector3d a = (c * k[i] - q0.dot(k[i]) * n) * inv_nn;
-        f[i][0] = static_cast<float>(a.x());
-        f[i][1] = static_cast<float>(a.y());
-        f[i][2] = static_cast<float>(a.z() * focal);
-      }
-      d[0] = static_cast<float>(n.x());
-      d[1] = static_cast<float>(n.y());
-      d[2] = static_cast<float>(n.z() * focal);
-      ft[0] = ft[1] = 0.0f;
-      ft[2] = static_cast<float>(c);
-      return true;
-    }
     // The ray's points O + s z, O = (u mpp, v mpp, 0): s = (c - n . O) / n.z.
     if (n.z() == 0.0) return false;
     const double inv_nz = 1.0 / n.z();
