@@ -275,6 +275,51 @@ void BM_RenderHarnessView1280x720(benchmark::State& state) {
 BENCHMARK(BM_RenderHarnessView1280x720)->ArgsProduct({{0, 90, 180}, {0, 1}})->ArgNames({"angle", "cold"})
     ->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
+// The depth mesh drawn into one 1280 x 720 view (rasterised, then shaded per covered pixel):
+// what every viewer pays per frame on top of the dome while the rig has an RGB-D sensor.
+// view 0 is the rear preset, 1 front-high (looking down at the dig site, where the mesh covers
+// much of the view), 2 - 4 the harness's viewpoints at 0, 90 and 180 degrees (180: in front
+// of the machine, near the dig site).
+void BM_DepthLayers1280x720(benchmark::State& state) {
+  World& w = GetWorld();
+  if (!w.depth) {
+    state.SkipWithError("the rig has no RGB-D sensor");
+    return;
+  }
+  const int which = static_cast<int>(state.range(0));
+  scene::VirtualCamera view;
+  if (which < 2) {
+    view = *scene::ViewPreset(which == 1 ? "front-high" : "rear", 1280, 720);
+  } else {
+    view = HarnessView(90.0 * (which - 2));
+  }
+  const Eigen::Isometry3d upper_from_view =
+      view.frame == scene::ViewFrame::kUpper
+          ? view.parent_from_view
+          : scene::MachineModel::BaseFromUpper(w.frame_with_depth->swing_rad).inverse() * view.parent_from_view;
+  scene::DepthLayerImage image;
+  scene::DepthLayerStyle style;
+  style.layers = state.range(1) ? scene::kDepthSurface : scene::kDefaultDepthLayers;
+  size_t covered = 0;
+  // Every iteration a new placement (1 mm apart), as for a new depth frame: the image would
+  // otherwise keep what it drew for the same mesh and view.
+  int i = 0;
+  for (auto _ : state) {
+    const Eigen::Isometry3f upper_from_mesh =
+        Eigen::Translation3f(0.001f * (++i & 1), 0.0f, 0.0f) * w.frame_with_depth->upper_from_depth_mesh;
+    image.Draw(*w.depth, upper_from_mesh, view, upper_from_view, style, scene::DepthLayerImage::Method::kRaster);
+    benchmark::DoNotOptimize(image.rgba(0));
+  }
+  for (size_t p = 0; p < static_cast<size_t>(view.width) * view.height; ++p) covered += (image.rgba(p) >> 24) != 0;
+  state.counters["covered_percent"] = 100.0 * covered / (static_cast<double>(view.width) * view.height);
+  state.counters["grid_level"] = image.level();
+}
+BENCHMARK(BM_DepthLayers1280x720)
+    ->ArgsProduct({{0, 1, 2, 3, 4}, {0, 1}})
+    ->ArgNames({"view", "surface_only"})
+    ->Unit(benchmark::kMillisecond)
+    ->MinTime(2.0);
+
 // How the daemon's default path grows with output pixels: the moving rear view through the
 // texture at four sizes (16:9), on a frame already blended and on a new one.
 void BM_RenderMovingTextureBySize(benchmark::State& state) {
@@ -292,39 +337,6 @@ void BM_RenderMovingView1280x720(benchmark::State& state) {
 }
 BENCHMARK(BM_RenderMovingView1280x720)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
-// The depth mesh drawn into one 1280 x 720 view (rasterised, then shaded per covered pixel):
-// what every viewer pays per frame on top of the dome while the rig has an RGB-D sensor.
-// front_high:1 looks down at the dig site, where the mesh covers much of the view.
-void BM_DepthLayers1280x720(benchmark::State& state) {
-  World& w = GetWorld();
-  if (!w.depth) {
-    state.SkipWithError("the rig has no RGB-D sensor");
-    return;
-  }
-  auto view = scene::ViewPreset(state.range(0) ? "front-high" : "rear", 1280, 720);
-  scene::DepthLayerImage image;
-  scene::DepthLayerStyle style;
-  style.layers = state.range(1) ? scene::kDepthSurface : scene::kDefaultDepthLayers;
-  size_t covered = 0;
-  // Every iteration a new placement (1 mm apart), as for a new depth frame: the image would
-  // otherwise keep what it drew for the same mesh and view.
-  int i = 0;
-  for (auto _ : state) {
-    const Eigen::Isometry3f upper_from_mesh =
-        Eigen::Translation3f(0.001f * (++i & 1), 0.0f, 0.0f) * w.frame_with_depth->upper_from_depth_mesh;
-    image.Draw(*w.depth, upper_from_mesh, *view, view->parent_from_view, style,
-               scene::DepthLayerImage::Method::kRaster);
-    benchmark::DoNotOptimize(image.rgba(0));
-  }
-  for (size_t p = 0; p < static_cast<size_t>(view->width) * view->height; ++p) covered += (image.rgba(p) >> 24) != 0;
-  state.counters["covered_percent"] = 100.0 * covered / (static_cast<double>(view->width) * view->height);
-  state.counters["grid_level"] = image.level();
-}
-BENCHMARK(BM_DepthLayers1280x720)
-    ->ArgsProduct({{0, 1}, {0, 1}})
-    ->ArgNames({"front_high", "surface_only"})
-    ->Unit(benchmark::kMillisecond)
-    ->MinTime(2.0);
 
 // A held view with the depth mesh, between two depth frames: the cached dome with the mesh
 // image it drew for the last one.
