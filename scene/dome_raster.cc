@@ -3,6 +3,13 @@
 #if defined(__SSE4_1__)
 #include <immintrin.h>
 #endif
+// GCC and Clang compile single functions for AVX2 (target attribute) and tell at run time
+// whether the CPU has it.
+#if defined(__SSE4_1__) && defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define EXCAVIEW_RASTER_AVX2 1
+#else
+#define EXCAVIEW_RASTER_AVX2 0
+#endif
 
 #include <algorithm>
 #include <cmath>
@@ -33,7 +40,59 @@ inline std::int32_t RoundToFixed(float x) {
   return static_cast<std::int32_t>(static_cast<double>(x) + (x < 0.0f ? -0.5 : 0.5));
 }
 
+#if EXCAVIEW_RASTER_AVX2
+// A narrow triangle's rows in the band, eight pixels at a time: a box under 8 pixels wide
+// (ScanBand's narrow32 case) is then one vector per row instead of two. The same integer
+// tests and float operations as the four-wide loop (no FMA: the target leaves it out, so
+// mul and add round as there), hence the same pixels and depths. Compiled for AVX2 alone
+// and called only where the CPU has it: the rest of the program keeps its instruction set
+// and the types it shares across files (nothing here is a template instantiated for both).
+__attribute__((target("avx2"))) void NarrowRowsAvx2(const std::int64_t e_row[3], const std::int64_t step_x[3],
+                                                    const std::int64_t step_y[3], int x0, int y0, int y1,
+                                                    float depth_a, float depth_b, float depth_c, std::uint32_t triangle,
+                                                    std::uint32_t* triangles, float* nearness, int width) {
+  const __m256i lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), zero = _mm256_setzero_si256();
+  __m256i e[3], sy[3];
+  for (int i = 0; i < 3; ++i) {
+    e[i] = _mm256_add_epi32(_mm256_set1_epi32(static_cast<std::int32_t>(e_row[i])),
+                            _mm256_mullo_epi32(lanes, _mm256_set1_epi32(static_cast<std::int32_t>(step_x[i]))));
+    sy[i] = _mm256_set1_epi32(static_cast<std::int32_t>(step_y[i]));
+  }
+  const __m256 along = _mm256_mul_ps(_mm256_set1_ps(depth_a),
+                                     _mm256_add_ps(_mm256_cvtepi32_ps(_mm256_add_epi32(_mm256_set1_epi32(x0), lanes)),
+                                                   _mm256_set1_ps(0.5f)));
+  const __m256i id = _mm256_set1_epi32(static_cast<int>(triangle));
+  for (int y = y0; y <= y1; ++y) {
+    const float row_depth = depth_b * (y + 0.5f) + depth_c;
+    const size_t first = static_cast<size_t>(y) * width + x0;
+    // Lanes past the box need no mask: no pixel centre outside it is inside all edges. Up
+    // to 7 px past it the edge functions still fit 32 bits (corners within 2^14 of each
+    // other: each product stays under 2^28.2).
+    const __m256i in = _mm256_and_si256(_mm256_and_si256(_mm256_cmpgt_epi32(e[0], zero), _mm256_cmpgt_epi32(e[1], zero)),
+                                        _mm256_cmpgt_epi32(e[2], zero));
+    const __m256 d = _mm256_add_ps(along, _mm256_set1_ps(row_depth));
+    const __m256 n = _mm256_loadu_ps(nearness + first);
+    const __m256 win = _mm256_and_ps(_mm256_castsi256_ps(in), _mm256_cmp_ps(d, n, _CMP_GT_OQ));
+    _mm256_storeu_ps(nearness + first, _mm256_blendv_ps(n, d, win));
+    const __m256i t = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(triangles + first));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(triangles + first), _mm256_blendv_epi8(t, id, _mm256_castps_si256(win)));
+    for (int i = 0; i < 3; ++i) e[i] = _mm256_add_epi32(e[i], sy[i]);
+  }
+}
+
+
+#endif
+
 }  // namespace
+
+bool DomeRaster::CpuHasAvx2() {
+#if EXCAVIEW_RASTER_AVX2
+  static const bool has = __builtin_cpu_supports("avx2");
+  return has;
+#else
+  return false;
+#endif
+}
 
 DomeRaster::Projected DomeRaster::Project(const Eigen::Vector3f& p) const {
   Projected q{0.0f, 0.0f, 0.0f, 0, 0, 0u};
@@ -272,6 +331,15 @@ void DomeRaster::ScanBand(int band) {
         !spans && !reference_scan_ && s.x0 + ((s.x1 - s.x0 + 4) & ~3) <= width_ &&
         std::max({s.x[0], s.x[1], s.x[2]}) - std::min({s.x[0], s.x[1], s.x[2]}) <= (1 << 14) &&
         std::max({s.y[0], s.y[1], s.y[2]}) - std::min({s.y[0], s.y[1], s.y[2]}) <= (1 << 14);
+#endif
+#if EXCAVIEW_RASTER_AVX2
+    // Under 8 pixels wide (not spans): all its rows in one vector each, when the vector ends
+    // inside the view's row.
+    if (narrow32 && avx2_ && s.x0 + 8 <= width_) {
+      NarrowRowsAvx2(e_row, step_x, step_y, s.x0, y0, y1, s.depth_a, s.depth_b, s.depth_c, s.triangle, triangle_.data(),
+                     nearness_.data(), width_);
+      continue;
+    }
 #endif
     for (int y = y0; y <= y1; ++y) {
       const float row_depth = s.depth_b * (y + 0.5f) + s.depth_c;

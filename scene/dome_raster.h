@@ -62,6 +62,10 @@ class DomeRaster {
   // tests one pixel at a time in 64 bits: the reference that wide triangles' exact row spans,
   // narrow ones' four-pixel vectors and tiny ones' splats must match (tests).
   void set_reference_scan(bool on) { reference_scan_ = on; }
+  // Narrow triangles are scanned eight pixels at a time where the CPU has AVX2 (the default
+  // there), else four; off forces the four-wide path (tests hold both to the reference).
+  void set_avx2(bool on) { avx2_ = on && CpuHasAvx2(); }
+  static bool CpuHasAvx2();
   // Memory held by its buffers (their capacity), bytes.
   size_t Bytes() const;
 
@@ -129,6 +133,7 @@ class DomeRaster {
   static constexpr int kSplatMaxCentres = 4;
   static constexpr std::int32_t kSplatMaxExtent = 16 * 256;
   bool reference_scan_ = false;
+  bool avx2_ = CpuHasAvx2();
 };
 
 }  // namespace excaview::scene

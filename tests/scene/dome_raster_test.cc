@@ -355,5 +355,63 @@ TEST(DomeRasterSplats, TinyTrianglesCoverAndWinWhatTheirScanWould) {
   }
 }
 
+TEST(DomeRasterNarrow, EightAndFourWideScansCoverWhatTheBoxScanCovers) {
+  // Triangles under 8 pixels wide with more than a splat's centres in their box are scanned a
+  // vector per row: eight pixels at a time where the CPU has AVX2, four otherwise. Both must
+  // name the same triangle at every pixel as the reference. Slivers and small fat triangles
+  // at every orientation, overlapping several deep, some against the view's right edge
+  // (where an eight-wide vector would run past the row and the narrower loop takes over).
+  std::mt19937 rng(23);
+  std::uniform_real_distribution<float> xy(-4.0f, 4.0f), z(3.0f, 12.0f), unit(-1.0f, 1.0f), size(0.03f, 0.1f);
+  std::vector<Eigen::Vector3f> positions;
+  std::vector<std::uint32_t> indices;
+  for (int t = 0; t < 60000; ++t) {
+    // One in ten on the view's right edge, 6 m away: x = 6 tan(40 deg) = 5.03 m in the
+    // pinhole, and the orthographic view below is as wide there.
+    const bool edge = t % 10 == 0;
+    const Eigen::Vector3f c(edge ? 4.98f + 0.05f * unit(rng) : xy(rng), xy(rng), edge ? 6.0f : z(rng));
+    const float s = size(rng) * c.z() / 6.0f;  // about 2 to 7 px across
+    const Eigen::Vector3f along(unit(rng), unit(rng), 0.3f * unit(rng));
+    const float thin = (t & 1) ? 0.15f : 1.0f;  // half of them slivers
+    for (const Eigen::Vector3f& p : {Eigen::Vector3f(c + s * along), Eigen::Vector3f(c - s * along),
+                                      Eigen::Vector3f(c + thin * s * Eigen::Vector3f(unit(rng), unit(rng), unit(rng)))}) {
+      positions.push_back(p);
+      indices.push_back(static_cast<std::uint32_t>(positions.size() - 1));
+    }
+  }
+  VirtualCamera view = ComparisonView();
+  const Eigen::Isometry3f view_from_mesh = Eigen::Isometry3f::Identity();
+  DomeRaster eight, four, reference;
+  eight.set_avx2(true);  // where the CPU has it; otherwise this is the four-wide path again
+  four.set_avx2(false);
+  reference.set_reference_scan(true);
+  for (Projection projection : {Projection::kPinhole, Projection::kOrthographic}) {
+    view.projection = projection;
+    view.metres_per_pixel = 5.03 / 160.0;
+    eight.Draw(positions, indices, view, view_from_mesh);
+    four.Draw(positions, indices, view, view_from_mesh);
+    reference.Draw(positions, indices, view, view_from_mesh);
+    int drawn = 0, right_edge = 0;
+    for (int y = 0; y < view.height; ++y) {
+      for (int x = 0; x < view.width; ++x) {
+        const bool d = reference.TriangleAt(x, y) != DomeRaster::kNoTriangle;
+        drawn += d;
+        right_edge += d && x >= view.width - 8;
+      }
+    }
+    EXPECT_GT(drawn, view.width * view.height / 3);
+    EXPECT_GT(right_edge, 8 * view.height / 4);
+    // The two widths run the same integer tests and float operations: the same picture.
+    EXPECT_EQ(eight.triangles(), four.triangles());
+    // Against the reference, only depth ties may differ: a splat's nearness comes from its
+    // edge functions, the scan's from the depth plane, and where two triangles meet within
+    // a float's rounding either may win (one pixel of the orthographic view here). A wrong
+    // edge or lane would differ along whole rows.
+    int differ = 0;
+    for (size_t p = 0; p < reference.triangles().size(); ++p) differ += four.triangles()[p] != reference.triangles()[p];
+    EXPECT_LE(differ, 3);
+  }
+}
+
 }  // namespace
 }  // namespace excaview::scene
