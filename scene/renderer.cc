@@ -517,11 +517,11 @@ void MarkSphereTiles(const std::vector<BoundingSphere>& spheres, const VirtualCa
 // The ray (origin `o`, unit direction `d`) against dome triangle `tri`'s plane: distance and
 // Embree's barycentric coordinates (hit = (1 - u - v) p0 + u p1 + v p2), clamped into the
 // triangle for rays that graze its edge. False for a ray parallel to it.
-bool HitMeshTriangle(const Eigen::Vector3f* positions, const std::uint32_t* indices, std::uint32_t tri,
-                     const Eigen::Vector3f& o, const Eigen::Vector3f& d, float* t, float* u, float* v) {
-  const std::uint32_t* corner = &indices[3 * static_cast<size_t>(tri)];
-  const Eigen::Vector3f& p0 = positions[corner[0]];
-  const Eigen::Vector3f e1 = positions[corner[1]] - p0, e2 = positions[corner[2]] - p0;
+// The ray o + t d on the plane of the triangle p0, p0 + e1, p0 + e2 (Moller-Trumbore), with
+// the barycentric coordinates clamped into the triangle: for a pixel that a raster or Embree
+// named the triangle for, whose centre may lie a hair outside it.
+bool HitEdges(const Eigen::Vector3f& p0, const Eigen::Vector3f& e1, const Eigen::Vector3f& e2, const Eigen::Vector3f& o,
+              const Eigen::Vector3f& d, float* t, float* u, float* v) {
   const Eigen::Vector3f pvec = d.cross(e2);
   const float det = e1.dot(pvec);
   if (std::abs(det) < 1e-12f) return false;
@@ -535,6 +535,12 @@ bool HitMeshTriangle(const Eigen::Vector3f* positions, const std::uint32_t* indi
   *u = bu;
   *v = bv;
   return true;
+}
+bool HitMeshTriangle(const Eigen::Vector3f* positions, const std::uint32_t* indices, std::uint32_t tri,
+                     const Eigen::Vector3f& o, const Eigen::Vector3f& d, float* t, float* u, float* v) {
+  const std::uint32_t* corner = &indices[3 * static_cast<size_t>(tri)];
+  const Eigen::Vector3f& p0 = positions[corner[0]];
+  return HitEdges(p0, positions[corner[1]] - p0, positions[corner[2]] - p0, o, d, t, u, v);
 }
 bool HitTriangle(const DomeMesh& dome, std::uint32_t tri, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float* t,
                  float* u, float* v) {
@@ -890,7 +896,7 @@ Renderer::MachineTexel Renderer::PlaceMachineTexel(int link, unsigned prim, floa
   return {img.ptr<std::uint32_t>(t.y0) + t.x0, static_cast<int>(img.step / 4), t.fx, t.fy};
 }
 
-Eigen::Vector3f Renderer::ShadeMachineTexel(int link, const MachineTexel& texel, const Eigen::Vector3f& n_upper,
+Eigen::Vector3f Renderer::ShadeMachineTexel(int link, const MachineTexel& texel, const Eigen::Vector3f& n,
                                             const Eigen::Vector3f& d) const {
   Eigen::Vector3f albedo;
   if (texel.p == nullptr) {
@@ -900,7 +906,6 @@ Eigen::Vector3f Renderer::ShadeMachineTexel(int link, const MachineTexel& texel,
     BilinearRgba(texel.p, texel.stride, texel.fx, texel.fy, rgb);
     albedo = {static_cast<float>(rgb[0]), static_cast<float>(rgb[1]), static_cast<float>(rgb[2])};
   }
-  const Eigen::Vector3f n = n_upper.normalized();
   // Headlight plus a fixed sun: enough shape cues without pretending to be a lighting model.
   const Eigen::Vector3f sun = Eigen::Vector3f(0.3f, 0.2f, 0.93f).normalized();
   const float shade = 0.35f + 0.4f * std::abs(n.dot(d)) + 0.25f * std::abs(n.dot(sun));
@@ -1073,11 +1078,19 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
   };
 
   // Per thread: one tile's packet, dome hits and texture places.
+  // The machine triangle a rasterised pixel saw last, set up: the pixels of a tile, and of
+  // the tiles after it, mostly see a triangle the one before saw too.
+  struct MachineTriangle {
+    std::uint32_t tri = DomeRaster::kNoTriangle;
+    int link = 0;
+    Eigen::Vector3f p0, e1, e2, unit_normal;
+  };
   struct Scratch {
     RTCIntersectContext context;
     TilePacket packet;
     DomeTile dome;
     TextureTile tex;
+    MachineTriangle machine;
   };
   // One 4 x 4 tile with its top-left pixel at (x0, y0).
   auto shade_tile = [&](int x0, int y0, Scratch& scratch) {
@@ -1172,25 +1185,30 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
         int machine_link[16];
         MachineTexel texel[16];
         Eigen::Vector3f normal[16], dir[16];
+        MachineTriangle& m = scratch.machine;
         for (int i = 0; i < 16; ++i) {
           const int x = x0 + i % kTile, y = y0 + i / kTile;
           if (x >= view.width || y >= view.height) continue;
           const std::uint32_t tri = machine_raster->TriangleAt(x, y);
           if (tri == DomeRaster::kNoTriangle) continue;
+          if (tri != m.tri) {
+            m.tri = tri;
+            m.link = static_cast<int>(std::upper_bound(machine_first_triangle_.begin(), machine_first_triangle_.end(), tri) -
+                                      machine_first_triangle_.begin()) - 1;
+            const std::uint32_t* corner = &machine_indices_[3 * static_cast<size_t>(tri)];
+            m.p0 = frame.machine_positions[corner[0]];
+            m.e1 = frame.machine_positions[corner[1]] - m.p0;
+            m.e2 = frame.machine_positions[corner[2]] - m.p0;
+            m.unit_normal = m.e1.cross(m.e2).normalized();
+          }
           Eigen::Vector3f o, d;
           rays.Ray(x, y, &o, &d);
           float t, bu, bv;
-          if (!HitMeshTriangle(frame.machine_positions.data(), machine_indices_.data(), tri, o, d, &t, &bu, &bv) ||
-              !(t < tfar[i]))
-            continue;
-          const int link = static_cast<int>(std::upper_bound(machine_first_triangle_.begin(), machine_first_triangle_.end(), tri) -
-                                            machine_first_triangle_.begin()) - 1;
-          const std::uint32_t* corner = &machine_indices_[3 * static_cast<size_t>(tri)];
-          const Eigen::Vector3f& p0 = frame.machine_positions[corner[0]];
-          normal[i] = (frame.machine_positions[corner[1]] - p0).cross(frame.machine_positions[corner[2]] - p0);
+          if (!HitEdges(m.p0, m.e1, m.e2, o, d, &t, &bu, &bv) || !(t < tfar[i])) continue;
+          normal[i] = m.unit_normal;
           dir[i] = d;
-          machine_link[i] = link;
-          texel[i] = PlaceMachineTexel(link, tri - machine_first_triangle_[link], bu, bv, rays.Footprint(t));
+          machine_link[i] = m.link;
+          texel[i] = PlaceMachineTexel(m.link, tri - machine_first_triangle_[m.link], bu, bv, rays.Footprint(t));
           if (texel[i].p != nullptr) {
             __builtin_prefetch(texel[i].p);
             __builtin_prefetch(texel[i].p + texel[i].stride);

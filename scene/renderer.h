@@ -270,7 +270,7 @@ class Renderer {
   // The same with the surface normal `n_upper` (any length) already in the upper frame.
   Eigen::Vector3f ShadeMachineUpper(int link, unsigned prim, float u, float v, const Eigen::Vector3f& n_upper,
                                     const Eigen::Vector3f& d, float footprint_m) const {
-    return ShadeMachineTexel(link, PlaceMachineTexel(link, prim, u, v, footprint_m), n_upper, d);
+    return ShadeMachineTexel(link, PlaceMachineTexel(link, prim, u, v, footprint_m), n_upper.normalized(), d);
   }
   // The same in two steps, so that a tile can find all its texels (and have them fetched)
   // before it reads the first: where the hit samples its link's texture (p null: the link has
@@ -280,7 +280,8 @@ class Renderer {
     int stride = 0, fx = 0, fy = 0;    // texels per row; 4-bit fractions
   };
   MachineTexel PlaceMachineTexel(int link, unsigned prim, float u, float v, float footprint_m) const;
-  Eigen::Vector3f ShadeMachineTexel(int link, const MachineTexel& texel, const Eigen::Vector3f& n_upper,
+  // Its texel shaded for a surface of unit normal `n` (upper frame) seen along `d`.
+  Eigen::Vector3f ShadeMachineTexel(int link, const MachineTexel& texel, const Eigen::Vector3f& n,
                                     const Eigen::Vector3f& d) const;
   // Weight of the better camera (0..256) from the difference of two incidence angles in
   // ViewCache units: seed 000 Eq. 6 tabulated once per rig.
