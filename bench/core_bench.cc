@@ -420,13 +420,16 @@ void BM_JpegEncode1280x720(benchmark::State& state) {
   w.renderer->Render(*w.frame, *view, {}, &rgb);
   scene::JpegCodec codec;
   std::vector<std::uint8_t> bytes;
+  const int slices = static_cast<int>(state.range(0));
   for (auto _ : state) {
-    (void)codec.Encode(rgb, 85, &bytes);
+    (void)codec.Encode(rgb, 85, &bytes, slices);
     benchmark::DoNotOptimize(bytes.data());
   }
   state.counters["bytes"] = static_cast<double>(bytes.size());
 }
-BENCHMARK(BM_JpegEncode1280x720)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+// In one piece (the targets' reference), and in two slices at once as the daemon encodes on
+// two cores (JpegCodec::Encode).
+BENCHMARK(BM_JpegEncode1280x720)->Arg(1)->Arg(2)->ArgName("slices")->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
 // Decoding one camera's JPEG (2048 x 2048, quality 92 as the simulated machine sends it) at
 // full size and at 1/2 and 1/4 (the daemon's decode_scale): the pipeline decodes four per

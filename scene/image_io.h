@@ -23,15 +23,26 @@ class JpegCodec {
   JpegCodec& operator=(const JpegCodec&) = delete;
 
   // Encodes RGB8 into `out` (resized; its capacity is kept across calls). Quality 1..100.
-  absl::Status Encode(const cv::Mat& rgb, int quality, std::vector<std::uint8_t>* out);
+  // With `slices` > 1 the image is encoded as that many bands of whole 16-row MCU rows at
+  // once (TBB), and the bands' entropy-coded data are joined into one baseline JPEG with a
+  // restart marker (RSTn) between them: what any decoder reads, the same pixels as the
+  // image encoded in one piece (only the DC prediction restarts), a dozen bytes longer. An
+  // image too small or too wide for it is encoded in one piece.
+  absl::Status Encode(const cv::Mat& rgb, int quality, std::vector<std::uint8_t>* out, int slices = 1);
   // Decodes into RGB8. `scale_denom` 1, 2, 4 or 8 decodes at 1/n size (TurboJPEG's DCT scaling).
   absl::StatusOr<cv::Mat> Decode(const std::uint8_t* data, size_t size, int scale_denom = 1);
   // Width and height from the JPEG header alone (no decoding): InvalidArgument if there is none.
   absl::StatusOr<std::pair<int, int>> ReadSize(const std::uint8_t* data, size_t size);
 
  private:
+  // Compresses rows [y0, y1) of `rgb` into `out` with `handle`.
+  static absl::Status EncodeRows(void* handle, const cv::Mat& rgb, int y0, int y1, int quality,
+                                 std::vector<std::uint8_t>* out);
+
   void* compressor_;
   void* decompressor_;
+  std::vector<void*> slice_compressors_;           // the further slices' (created on first use)
+  std::vector<std::vector<std::uint8_t>> slice_bytes_;  // each slice's own JPEG
 };
 
 // Bilinear RGB sample at continuous pixel (u, v) (pixel centres at +0.5), clamped at borders.

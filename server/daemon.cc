@@ -14,6 +14,7 @@
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
 #include <opencv2/imgproc.hpp>
+#include <tbb/task_arena.h>
 #include <tbb/task_scheduler_observer.h>
 
 #include "absl/strings/str_cat.h"
@@ -455,7 +456,9 @@ absl::Status Daemon::RenderFrame(const PreparedState& state, const ResolvedView&
   if (stale) DrawStaleMark(&rgb);
   const auto t1 = std::chrono::steady_clock::now();
   std::vector<std::uint8_t> bytes;
-  if (auto s = codec->Encode(rgb, view.jpeg_quality, &bytes); !s.ok()) return s;
+  // In as many slices as the render had threads: a lone viewer's encode would otherwise
+  // leave all cores but one idle between its frames.
+  if (auto s = codec->Encode(rgb, view.jpeg_quality, &bytes, tbb::this_task_arena::max_concurrency()); !s.ok()) return s;
   const auto t2 = std::chrono::steady_clock::now();
   const double render_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
   const double encode_ms = std::chrono::duration<double, std::milli>(t2 - t1).count();
