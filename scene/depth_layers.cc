@@ -104,9 +104,13 @@ struct PlaneForms {
   }
 };
 
-// Premultiplied "over": the source colour (0..255) at coverage `a` (0..1) over (c, alpha).
-inline void Over(const Eigen::Vector3f& colour, float a, Eigen::Vector3f* c, float* alpha) {
-  *c = colour * a + *c * (1.0f - a);
+// Premultiplied "over": the source colour (0..255) at coverage `a` (0..1) over (r, g, b,
+// alpha). Three floats, not an Eigen vector: a pixel's colour then stays in registers (as a
+// Vector3f it went through the stack between every step).
+inline void Over(const std::array<std::uint8_t, 3>& colour, float a, float* r, float* g, float* b, float* alpha) {
+  *r = static_cast<float>(colour[0]) * a + *r * (1.0f - a);
+  *g = static_cast<float>(colour[1]) * a + *g * (1.0f - a);
+  *b = static_cast<float>(colour[2]) * a + *b * (1.0f - a);
   *alpha = a + *alpha * (1.0f - a);
 }
 
@@ -381,7 +385,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
     b2 = std::clamp(b2, 0.0f, 1.0f - b1);
     const float w[3] = {1.0f - b1 - b2, b1, b2};
     t = std::max(0.0f, t);
-    Eigen::Vector3f colour(0.0f, 0.0f, 0.0f);
+    float red = 0.0f, green = 0.0f, blue = 0.0f;
     float alpha = 0.0f;
     if (layers & kDepthSurface) {
       bool done = false;
@@ -399,20 +403,26 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
         for (int i = 0; i < 4; ++i) {
           if (!colour_valid[qs[i]]) continue;
           const auto& c = colour_rgb[qs[i]];
-          colour += ws[i] * Eigen::Vector3f(c[0], c[1], c[2]);
+          red += ws[i] * static_cast<float>(c[0]);
+          green += ws[i] * static_cast<float>(c[1]);
+          blue += ws[i] * static_cast<float>(c[2]);
           sum += ws[i];
         }
         if (sum > 1e-3f) {
-          colour /= sum;
+          red /= sum;
+          green /= sum;
+          blue /= sum;
           done = true;
         } else {
-          colour.setZero();
+          red = green = blue = 0.0f;
         }
       }
       if (!done) {
         for (int i = 0; i < 3; ++i) {
           const auto& c = vertex_rgb[k[i]];
-          colour += w[i] * Eigen::Vector3f(c[0], c[1], c[2]);
+          red += w[i] * static_cast<float>(c[0]);
+          green += w[i] * static_cast<float>(c[1]);
+          blue += w[i] * static_cast<float>(c[2]);
         }
       }
       alpha = 1.0f;
@@ -434,7 +444,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
           if (mesh.valid[kv]) {
             const Eigen::Vector2f offset_px = jac.inverse() * (nearest - here);
             const auto& c = mesh.rgb[kv];
-            Over(Eigen::Vector3f(c[0], c[1], c[2]), Coverage(offset_px.norm(), style.point_radius_px), &colour, &alpha);
+            Over(c, Coverage(offset_px.norm(), style.point_radius_px), &red, &green, &blue, &alpha);
           }
         }
       }
@@ -452,16 +462,16 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
         if (cover > 0.0f) {
           const float h = w[0] * vertex_height[k[0]] + w[1] * vertex_height[k[1]] + w[2] * vertex_height[k[2]];
           const auto c = HeightColour(h, style.height_range_m);
-          Over(Eigen::Vector3f(c[0], c[1], c[2]), cover, &colour, &alpha);
+          Over(c, cover, &red, &green, &blue, &alpha);
         }
       }
     }
     if (alpha <= 0.0f) return false;
     // Rounded by adding a half and truncating (all values are >= 0): lround is a call.
     std::uint32_t packed = static_cast<std::uint32_t>(std::min(1.0f, alpha) * 255.0f + 0.5f) << 24;
-    for (int ch = 0; ch < 3; ++ch) {
-      packed |= static_cast<std::uint32_t>(std::clamp(colour[ch], 0.0f, 255.0f) + 0.5f) << (8 * ch);
-    }
+    packed |= static_cast<std::uint32_t>(std::clamp(red, 0.0f, 255.0f) + 0.5f);
+    packed |= static_cast<std::uint32_t>(std::clamp(green, 0.0f, 255.0f) + 0.5f) << 8;
+    packed |= static_cast<std::uint32_t>(std::clamp(blue, 0.0f, 255.0f) + 0.5f) << 16;
     if ((packed >> 24) == 0) return false;
     const size_t pixel = static_cast<size_t>(y) * width_ + x;
     rgba_[pixel] = packed;
