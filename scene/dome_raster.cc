@@ -79,8 +79,6 @@ __attribute__((target("avx2"))) void NarrowRowsAvx2(const std::int64_t e_row[3],
     for (int i = 0; i < 3; ++i) e[i] = _mm256_add_epi32(e[i], sy[i]);
   }
 }
-
-
 #endif
 
 }  // namespace

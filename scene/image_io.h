@@ -26,8 +26,9 @@ class JpegCodec {
   // With `slices` > 1 the image is encoded as that many bands of whole 16-row MCU rows at
   // once (TBB), and the bands' entropy-coded data are joined into one baseline JPEG with a
   // restart marker (RSTn) between them: what any decoder reads, the same pixels as the
-  // image encoded in one piece (only the DC prediction restarts), a dozen bytes longer. An
-  // image too small or too wide for it is encoded in one piece.
+  // image encoded in one piece (only the DC prediction restarts), and within a few hundred
+  // bytes of its size (the byte stuffing moves with the bits). An image too small or too wide
+  // for it is encoded in one piece.
   absl::Status Encode(const cv::Mat& rgb, int quality, std::vector<std::uint8_t>* out, int slices = 1);
   // Decodes into RGB8. `scale_denom` 1, 2, 4 or 8 decodes at 1/n size (TurboJPEG's DCT scaling).
   absl::StatusOr<cv::Mat> Decode(const std::uint8_t* data, size_t size, int scale_denom = 1);

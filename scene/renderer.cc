@@ -514,12 +514,9 @@ void MarkSphereTiles(const std::vector<BoundingSphere>& spheres, const VirtualCa
   }
 }
 
-// The ray (origin `o`, unit direction `d`) against dome triangle `tri`'s plane: distance and
-// Embree's barycentric coordinates (hit = (1 - u - v) p0 + u p1 + v p2), clamped into the
-// triangle for rays that graze its edge. False for a ray parallel to it.
-// The ray o + t d on the plane of the triangle p0, p0 + e1, p0 + e2 (Moller-Trumbore), with
-// the barycentric coordinates clamped into the triangle: for a pixel that a raster or Embree
-// named the triangle for, whose centre may lie a hair outside it.
+// The ray (origin `o`, unit direction `d`) against the plane of the triangle p0, p0 + e1,
+// p0 + e2: distance and Embree's barycentric coordinates (hit = (1 - u - v) p0 + u p1 + v p2),
+// clamped into the triangle for rays that graze its edge. False for a ray parallel to it.
 bool HitEdges(const Eigen::Vector3f& p0, const Eigen::Vector3f& e1, const Eigen::Vector3f& e2, const Eigen::Vector3f& o,
               const Eigen::Vector3f& d, float* t, float* u, float* v) {
   const Eigen::Vector3f pvec = d.cross(e2);
@@ -536,6 +533,7 @@ bool HitEdges(const Eigen::Vector3f& p0, const Eigen::Vector3f& e1, const Eigen:
   *v = bv;
   return true;
 }
+// The same for triangle `tri` of a mesh (3 vertex indices each).
 bool HitMeshTriangle(const Eigen::Vector3f* positions, const std::uint32_t* indices, std::uint32_t tri,
                      const Eigen::Vector3f& o, const Eigen::Vector3f& d, float* t, float* u, float* v) {
   const std::uint32_t* corner = &indices[3 * static_cast<size_t>(tri)];
@@ -1077,7 +1075,6 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     return false;
   };
 
-  // Per thread: one tile's packet, dome hits and texture places.
   // The machine triangle a rasterised pixel saw last, set up: the pixels of a tile, and of
   // the tiles after it, mostly see a triangle the one before saw too.
   struct MachineTriangle {
@@ -1085,6 +1082,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     int link = 0;
     Eigen::Vector3f p0, e1, e2, unit_normal;
   };
+  // Per thread: one tile's packet, dome hits, texture places and the last machine triangle.
   struct Scratch {
     RTCIntersectContext context;
     TilePacket packet;
