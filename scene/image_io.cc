@@ -79,7 +79,10 @@ absl::Status JpegCodec::Encode(const cv::Mat& rgb, int quality, std::vector<std:
   // rows, so that the restart interval (in MCUs, at most 65535) is one slice.
   constexpr int kMcu = 16;
   const int mcu_rows = (rgb.rows + kMcu - 1) / kMcu, mcus_per_row = (rgb.cols + kMcu - 1) / kMcu;
-  slices = std::clamp(slices, 1, mcu_rows);
+  // Bands of at least 4 MCU rows: each band pays an encoder's set-up and headers, and a
+  // many-core machine would otherwise cut a frame into single rows.
+  constexpr int kMinRowsPerSlice = 4;
+  slices = std::clamp(slices, 1, std::max(1, mcu_rows / kMinRowsPerSlice));
   const int rows_per_slice = (mcu_rows + slices - 1) / slices;
   slices = (mcu_rows + rows_per_slice - 1) / rows_per_slice;
   const long interval = static_cast<long>(rows_per_slice) * mcus_per_row;

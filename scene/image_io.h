@@ -23,8 +23,8 @@ class JpegCodec {
   JpegCodec& operator=(const JpegCodec&) = delete;
 
   // Encodes RGB8 into `out` (resized; its capacity is kept across calls). Quality 1..100.
-  // With `slices` > 1 the image is encoded as that many bands of whole 16-row MCU rows at
-  // once (TBB), and the bands' entropy-coded data are joined into one baseline JPEG with a
+  // With `slices` > 1 the image is encoded as up to that many bands of whole 16-row MCU rows
+  // (at least 4 each) at once (TBB), and the bands' entropy-coded data are joined into one baseline JPEG with a
   // restart marker (RSTn) between them: what any decoder reads, the same pixels as the
   // image encoded in one piece (only the DC prediction restarts), and within a few hundred
   // bytes of its size (the byte stuffing moves with the bits). An image too small or too wide

@@ -76,13 +76,17 @@ TEST(JpegSlices, SlicesDecodeToThePixelsOfOnePiece) {
   }
 }
 
-TEST(JpegSlices, AnImageOfOneMcuRowIsEncodedInOnePiece) {
+TEST(JpegSlices, BandsHoldAtLeastFourMcuRows) {
   JpegCodec codec;
-  const cv::Mat rgb = TestImage(200, 16);
+  // Under 8 MCU rows: one piece, the very bytes of Encode without slices.
+  const cv::Mat short_image = TestImage(200, 7 * 16);
   std::vector<std::uint8_t> whole, sliced;
-  ASSERT_TRUE(codec.Encode(rgb, 90, &whole).ok());
-  ASSERT_TRUE(codec.Encode(rgb, 90, &sliced, 4).ok());
+  ASSERT_TRUE(codec.Encode(short_image, 90, &whole).ok());
+  ASSERT_TRUE(codec.Encode(short_image, 90, &sliced, 4).ok());
   EXPECT_EQ(sliced, whole);
+  // 45 MCU rows asked for 40 slices: at most 11 (45 / 4), which as equal bands are 9 of 5 rows.
+  ASSERT_TRUE(codec.Encode(TestImage(320, 720), 90, &sliced, 40).ok());
+  EXPECT_EQ(CountRestarts(sliced), 8);
 }
 
 TEST(JpegSlices, BadInputIsAnErrorWhateverTheSlices) {
