@@ -293,10 +293,7 @@ void BM_DepthLayers1280x720(benchmark::State& state) {
   } else {
     view = HarnessView(90.0 * (which - 2));
   }
-  const Eigen::Isometry3d upper_from_view =
-      view.frame == scene::ViewFrame::kUpper
-          ? view.parent_from_view
-          : scene::MachineModel::BaseFromUpper(w.frame_with_depth->swing_rad).inverse() * view.parent_from_view;
+  const Eigen::Isometry3d upper_from_view = scene::Renderer::UpperFromView(*w.frame_with_depth, view);
   scene::DepthLayerImage image;
   scene::DepthLayerStyle style;
   style.layers = state.range(1) ? scene::kDepthSurface : scene::kDefaultDepthLayers;

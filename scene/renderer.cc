@@ -764,12 +764,15 @@ absl::StatusOr<std::shared_ptr<const FrameState>> Renderer::FinishFrame(std::sha
   return std::shared_ptr<const FrameState>(std::move(frame));
 }
 
+Eigen::Isometry3d Renderer::UpperFromView(const FrameState& frame, const VirtualCamera& view) {
+  return view.frame == ViewFrame::kUpper ? view.parent_from_view
+                                         : MachineModel::BaseFromUpper(frame.swing_rad).inverse() * view.parent_from_view;
+}
+
 void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
                       cv::Mat* rgb, ViewCache* cache) const {
   rgb->create(view.height, view.width, CV_8UC3);
-  const Eigen::Isometry3d upper_from_view =
-      view.frame == ViewFrame::kUpper ? view.parent_from_view
-                                      : MachineModel::BaseFromUpper(frame.swing_rad).inverse() * view.parent_from_view;
+  const Eigen::Isometry3d upper_from_view = UpperFromView(frame, view);
   // The depth mesh changes with every RGB-D frame, so it is drawn into every view afresh, before
   // the dome: where it covers a pixel it is that pixel's background.
   const DepthLayerImage* depth = nullptr;

@@ -176,6 +176,9 @@ class Renderer {
                                                                 std::shared_ptr<const DepthMeshFrame> depth = nullptr) const;
 
   // Renders into `rgb` (resized to the view, RGB8). The view must be valid.
+  // Where `view` is in the upper frame at `frame`'s swing (a view in the base frame turns
+  // the other way as the machine swings).
+  static Eigen::Isometry3d UpperFromView(const FrameState& frame, const VirtualCamera& view);
   // With `cache` (one per viewer), dome hits and camera projections are reused across frames
   // while the view stays where it was in the upper frame. A view that changes every frame is
   // drawn without it (the dome rasterised, not traced, or with DomeSampling::kTexture from the

@@ -72,7 +72,7 @@ class DepthViewTest : public SimWorldTest<1024> {
   }
 
   static Eigen::Isometry3d UpperFromView(const Frame& f, const scene::VirtualCamera& view) {
-    return scene::MachineModel::BaseFromUpper(f.state->swing_rad).inverse() * view.parent_from_view;
+    return scene::Renderer::UpperFromView(*f.state, view);
   }
 };
 
