@@ -52,6 +52,9 @@ void DrawStaleMark(cv::Mat* rgb) {
   cv::putText(*rgb, "STALE", origin, cv::FONT_HERSHEY_SIMPLEX, scale, cv::Scalar(255, 255, 255), thickness, cv::LINE_AA);
 }
 
+// The health service's entry that follows whether there is live sensor data.
+constexpr char kOperatorViewService[] = "excaview.v1.OperatorView";
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------
@@ -102,7 +105,9 @@ class Daemon::IngestService final : public v1::MachineIngest::Service {
     Log(LogLevel::kInfo, "ingest", {{"event", replaced ? "machine stream replaced" : "machine disconnected"},
                                     {"peer", context->peer()}, {"frames", std::to_string(frames)}});
     if (d_->stopping_) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "daemon shutting down");
-    if (replaced) return grpc::Status(grpc::StatusCode::ABORTED, "a newer ingest stream replaced this one");
+    // The newer stream cancelled this one (TryCancel above), so its client sees CANCELLED
+    // whatever is returned here: a stream blocked in Read cannot be ended any other way.
+    if (replaced) return grpc::Status(grpc::StatusCode::CANCELLED, "a newer ingest stream replaced this one");
     return grpc::Status::OK;
   }
 
@@ -582,17 +587,40 @@ absl::StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& optio
   d->address_ = absl::StrCat(options.listen.substr(0, colon), ":", d->port_);
   d->pipeline_->Start();
   grpc::HealthCheckServiceInterface* health = d->server_->GetHealthCheckService();
-  for (const char* service : {"", "excaview.v1.MachineIngest", "excaview.v1.OperatorView"}) {
-    health->SetServingStatus(service, true);
-  }
+  for (const char* service : {"", "excaview.v1.MachineIngest"}) health->SetServingStatus(service, true);
+  health->SetServingStatus(kOperatorViewService, d->Live());
+  d->health_thread_ = std::thread([daemon = d.get()] { daemon->WatchHealth(); });
   Log(LogLevel::kInfo, "daemon", {{"event", "listening"}, {"address", d->address_},
                                   {"cameras", std::to_string(d->renderer_->rig().cameras.size())}});
   return d;
 }
 
+bool Daemon::Live() const {
+  if (pipeline_->Latest() == nullptr || !ingest_->connected()) return false;
+  const auto latest = ingest_->Latest();
+  return latest != nullptr &&
+         NowUnixUs() - latest->received_unix_us <= static_cast<std::int64_t>(options_.stale_after_s * 1e6);
+}
+
+void Daemon::WatchHealth() {
+  // Data goes stale by time passing, with no event to hook: look ten times a second, well
+  // inside the default 250 ms staleness limit.
+  bool serving = Live();
+  while (!stopping_) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    if (stopping_) break;
+    const bool live = Live();
+    if (live == serving) continue;
+    serving = live;
+    server_->GetHealthCheckService()->SetServingStatus(kOperatorViewService, live);
+    Log(LogLevel::kInfo, "daemon", {{"event", live ? "live data" : "no live data"}});
+  }
+}
+
 void Daemon::Shutdown(std::chrono::milliseconds grace) {
   if (stopping_.exchange(true)) return;
   Log(LogLevel::kInfo, "daemon", {{"event", "shutting down"}});
+  if (health_thread_.joinable()) health_thread_.join();  // it sees stopping_ within 100 ms
   if (server_) {
     server_->GetHealthCheckService()->Shutdown();
     // Our loops see stopping_ within ~50 ms and end their streams; the deadline cancels the rest.

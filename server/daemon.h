@@ -15,6 +15,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <thread>
 
 #include <grpcpp/grpcpp.h>
 
@@ -94,6 +95,13 @@ class Daemon {
     std::shared_ptr<TimingWindow> latency;  // also gives the frame rate
   };
 
+  // True while viewers get live pictures: a state has been prepared and the machine's stream
+  // is connected with its newest message within stale_after_s (the rule frames are marked
+  // STALE by).
+  bool Live() const;
+  // Keeps the health service's excaview.v1.OperatorView entry at Live() until shutdown.
+  void WatchHealth();
+
   // Renders `view` from `state` into a Frame (everything but sequence and sent time).
   absl::Status RenderFrame(const PreparedState& state, const ResolvedView& view, scene::ViewCache* cache,
                            scene::JpegCodec* codec, v1::Frame* frame);
@@ -112,6 +120,7 @@ class Daemon {
   std::atomic<bool> stopping_{false};
   std::atomic<int> depth_streams_{0};
   std::int64_t started_unix_us_ = 0;
+  std::thread health_thread_;
 
   std::mutex record_mu_;
   std::unique_ptr<RecordingWriter> recorder_;

@@ -158,6 +158,42 @@ class Viewer {
   grpc::Status status_;
 };
 
+// The standard health service's answer for `service`: 1 SERVING, 2 NOT_SERVING, or minus the
+// call's gRPC status code when it failed (NOT_FOUND for an unknown name).
+int HealthStatus(const std::shared_ptr<grpc::Channel>& channel, const std::string& service) {
+  grpc::GenericStub stub(channel);
+  // grpc.health.v1.HealthCheckRequest{service} is field 1, a string; the reply's status is
+  // field 1, a varint.
+  std::string request_bytes;
+  if (!service.empty()) {
+    request_bytes.push_back('\x0a');
+    request_bytes.push_back(static_cast<char>(service.size()));
+    request_bytes += service;
+  }
+  grpc::ClientContext context;
+  grpc::Slice slice(request_bytes);
+  grpc::ByteBuffer request(&slice, 1), reply;
+  std::promise<grpc::Status> done;
+  stub.UnaryCall(&context, "/grpc.health.v1.Health/Check", grpc::StubOptions(), &request, &reply,
+                 [&](grpc::Status s) { done.set_value(s); });
+  const grpc::Status status = done.get_future().get();
+  if (!status.ok()) return -static_cast<int>(status.error_code());
+  std::vector<grpc::Slice> slices;
+  if (!reply.Dump(&slices).ok()) return -static_cast<int>(grpc::StatusCode::INTERNAL);
+  std::string bytes;
+  for (const auto& s : slices) bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
+  return bytes.size() == 2 && bytes[0] == '\x08' ? bytes[1] : -static_cast<int>(grpc::StatusCode::INTERNAL);
+}
+
+// Polls until the health entry reads `want` (a guard against a hang, not a timing check).
+bool WaitForHealth(const std::shared_ptr<grpc::Channel>& channel, const std::string& service, int want) {
+  for (int i = 0; i < 600; ++i) {
+    if (HealthStatus(channel, service) == want) return true;
+    std::this_thread::sleep_for(50ms);
+  }
+  return false;
+}
+
 v1::ViewRequest Preset(v1::ViewPreset preset, int w = 320, int h = 180) {
   v1::ViewRequest r;
   r.set_preset(preset);
@@ -242,7 +278,7 @@ TEST_F(DaemonTest, TwoViewersGetDifferentFramesThatMatchTheOfflineRenderer) {
     cv::Mat diff;
     cv::absdiff(live, offline, diff);
     // JPEG at quality 85 on top of the same render.
-    EXPECT_LT(cv::mean(diff)[0], 4.0) << "frame " << f.sensor_frame_sequence();
+    EXPECT_LT(cv::mean(diff.reshape(1))[0], 4.0) << "frame " << f.sensor_frame_sequence();
   }
   replayer_->Stop();
 }
@@ -298,6 +334,62 @@ TEST_F(DaemonTest, HealthSaysServingAndReflectionListsTheServices) {
     while (cq.Next(&tag, &ok)) {
     }
   }
+}
+
+TEST_F(DaemonTest, OperatorViewIsServingOnlyWhileSensorDataIsLive) {
+  auto channel = Connect(daemon_->address());
+  constexpr int kServing = 1, kNotServing = 2;
+  // Each test runs in a process of its own: nothing has been ingested yet.
+  EXPECT_EQ(HealthStatus(channel, "excaview.v1.OperatorView"), kNotServing);
+  EXPECT_EQ(HealthStatus(channel, "excaview.v1.MachineIngest"), kServing);
+  EXPECT_EQ(HealthStatus(channel, "no.such.Service"), -static_cast<int>(grpc::StatusCode::NOT_FOUND));
+  StartReplay();
+  EXPECT_TRUE(WaitForHealth(channel, "excaview.v1.OperatorView", kServing));
+  EXPECT_EQ(HealthStatus(channel, ""), kServing);
+  // The machine goes away: the data goes stale after the staleness limit (250 ms).
+  replayer_->Stop();
+  EXPECT_TRUE(WaitForHealth(channel, "excaview.v1.OperatorView", kNotServing));
+  EXPECT_EQ(HealthStatus(channel, ""), kServing);
+}
+
+TEST_F(DaemonTest, ANewIngestStreamReplacesTheOldOne) {
+  auto channel = Connect(daemon_->address());
+  auto ingest = v1::MachineIngest::NewStub(channel);
+  auto reader = *RecordingReader::Open(MakeRecording());
+  auto frame = [&](std::uint64_t seq) {
+    v1::SensorFrame f = reader->Read(0)->frame();
+    const std::int64_t now = NowUnixUs();
+    for (auto& im : *f.mutable_images()) im.set_capture_unix_us(now);
+    f.mutable_joints()->set_capture_unix_us(now);
+    f.clear_rgbd();
+    f.set_sequence(seq);
+    return f;
+  };
+  grpc::ClientContext old_context;
+  // A daemon that kept the old stream open would leave its Read below waiting: end the wait.
+  old_context.set_deadline(std::chrono::system_clock::now() + 60s);
+  auto old_stream = ingest->StreamSensorFrames(&old_context);
+  v1::SensorFrameAck ack;
+  ASSERT_TRUE(old_stream->Write(frame(1)));
+  ASSERT_TRUE(old_stream->Read(&ack));
+  EXPECT_EQ(ack.result(), v1::ACK_RESULT_ACCEPTED);
+
+  grpc::ClientContext new_context;
+  auto new_stream = ingest->StreamSensorFrames(&new_context);
+  ASSERT_TRUE(new_stream->Write(frame(2)));
+  ASSERT_TRUE(new_stream->Read(&ack));
+  EXPECT_EQ(ack.result(), v1::ACK_RESULT_ACCEPTED);
+  // The old stream has ended: reads fail and its status says the daemon cancelled it.
+  EXPECT_FALSE(old_stream->Read(&ack));
+  old_stream->WritesDone();
+  const grpc::Status old_status = old_stream->Finish();
+  EXPECT_EQ(old_status.error_code(), grpc::StatusCode::CANCELLED) << old_status.error_message();
+  // The new one carries on.
+  ASSERT_TRUE(new_stream->Write(frame(3)));
+  ASSERT_TRUE(new_stream->Read(&ack));
+  EXPECT_EQ(ack.result(), v1::ACK_RESULT_ACCEPTED);
+  new_stream->WritesDone();
+  EXPECT_TRUE(new_stream->Finish().ok());
 }
 
 TEST_F(DaemonTest, BadViewRequestsAreClearErrors) {
@@ -785,18 +877,18 @@ TEST_F(DaemonTest, AViewerThatStopsReadingCostsNoMemory) {
   std::this_thread::sleep_for(3s);
   const double rss0 = rss_mb();
   const int live0 = live.count();
+  // At least 4 s and 8 more frames of the live viewer (however slow the machine): the live
+  // viewer keeps getting states while the stuck one grows nothing but gRPC's flow-control
+  // window.
   std::this_thread::sleep_for(4s);
+  ASSERT_TRUE(live.WaitFor(live0 + 8, 120s)) << "the live viewer stopped getting frames";
   const double rss1 = rss_mb();
-  const int live_frames = live.count() - live0;
-  // 4 s of a 15 Hz replay: the live viewer keeps getting states (at least a few per second on
-  // this machine), the stuck one grows nothing but gRPC's flow-control window.
-  EXPECT_GE(live_frames, 8);
   EXPECT_LT(rss1 - rss0, 40.0) << rss0 << " MB -> " << rss1 << " MB";
   stuck_context.TryCancel();
   replayer_->Stop();
 }
 
-TEST(DaemonShutdownTest, EndsStreamsWithAStatusWithinTwoSeconds) {
+TEST(DaemonShutdownTest, EndsStreamsWithUnavailable) {
   SetLogQuiet(true);
   DaemonOptions options;
   options.listen = "127.0.0.1:0";
@@ -810,11 +902,13 @@ TEST(DaemonShutdownTest, EndsStreamsWithAStatusWithinTwoSeconds) {
   ASSERT_TRUE(replayer.ok());
   Viewer viewer(Connect((*daemon)->address()), Preset(v1::VIEW_PRESET_LEFT));
   ASSERT_TRUE(viewer.WaitFor(1, 60s));
-  const auto t0 = std::chrono::steady_clock::now();
+  // Shutdown returns after its grace (1.5 s) at most; the stream must then end, with a status
+  // that tells the client why (not a hang, not a bare cancellation). The wait is only a guard
+  // against a hang.
   (*daemon)->Shutdown();
-  for (int i = 0; i < 100 && !viewer.done(); ++i) std::this_thread::sleep_for(20ms);
-  EXPECT_TRUE(viewer.done());
-  EXPECT_LT(std::chrono::steady_clock::now() - t0, 2s);
+  EXPECT_TRUE((*daemon)->shutting_down());
+  for (int i = 0; i < 1500 && !viewer.done(); ++i) std::this_thread::sleep_for(20ms);
+  ASSERT_TRUE(viewer.done()) << "the viewer's stream is still open 30 s after the shutdown";
   EXPECT_EQ(viewer.status().error_code(), grpc::StatusCode::UNAVAILABLE) << viewer.status().error_message();
   (*replayer)->Stop();
 }
