@@ -41,8 +41,8 @@ constexpr char kUsage[] = R"(excaview-sim: the ground-truth simulator.
       renders the rig's fisheye images at time T of the digging cycle into DIR, and
       DIR/joints.txt with the joint angles
   excaview-sim fidelity [--rig FILE] [--time T] [--size N] [--scale M] [-o DIR]
-      measures arm removal against the ground truth in an N x N bird's-eye view at M m/px:
-      the arm-occluded area, the share restored, remnants, NCC with the truth (and writes the
+      measures arm removal against the ground truth in an N x N bird's-eye view at M m/px
+      (defaults 800 and 0.02): the arm-occluded area, the share restored, remnants, NCC with the truth (and writes the
       images into DIR when given)
   excaview-sim record -o FILE [--rig FILE] [--start S] [--duration S] [--fps F] [--quality Q]
                       [--description TEXT]
