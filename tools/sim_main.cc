@@ -42,8 +42,8 @@ constexpr char kUsage[] = R"(excaview-sim: the ground-truth simulator.
       DIR/joints.txt with the joint angles
   excaview-sim fidelity [--rig FILE] [--time T] [--size N] [--scale M] [-o DIR]
       measures arm removal against the ground truth in an N x N bird's-eye view at M m/px
-      (defaults 800 and 0.02): the arm-occluded area, the share restored, remnants, NCC with the truth (and writes the
-      images into DIR when given)
+      (defaults 800 and 0.02): the arm-occluded area, the share restored, remnants, NCC with
+      the truth (and writes the images into DIR when given)
   excaview-sim record -o FILE [--rig FILE] [--start S] [--duration S] [--fps F] [--quality Q]
                       [--description TEXT]
       records the rig's cameras (JPEG, quality Q, default 90) and joints at F frames per
