@@ -230,7 +230,8 @@ const BadYamlCase kBadYamls[] = {
     {"skew", "3.0245305983229298e+02, 0.,", "3.0245305983229298e+02, 1.,",
      "camera_matrix must be [fx 0 cx; 0 fy cy; 0 0 1]"},
     {"zero_width", "data: [ 960, 640 ]", "data: [ 0, 640 ]", "resolution must be two positive"},
-    {"not_yaml", "%YAML:1.0\n---\ncamera_matrix", "%YAML:1.0\n---\n[[[camera_matrix", ""},
+    {"not_yaml", "%YAML:1.0\n---\ncamera_matrix", "%YAML:1.0\n---\n[[[camera_matrix",
+     "not an OpenCV FileStorage file"},
 };
 
 void PrintTo(const BadYamlCase& bad, std::ostream* os) { *os << bad.name; }
