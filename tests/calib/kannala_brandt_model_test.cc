@@ -1,7 +1,9 @@
 // The Kannala-Brandt model against cv::fisheye on the real svs_real_4cam calibrations.
+#include <array>
 #include <cmath>
 #include <numbers>
 #include <random>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -26,13 +28,40 @@ KannalaBrandtModel ReadOrDie(const char* name) {
 
 class KannalaBrandtYamlTest : public ::testing::TestWithParam<const char*> {};
 
+// The numbers in each file's camera_matrix and dist_coeffs; cx and cy as the file has them
+// (OpenCV's first pixel centre at 0).
+struct YamlNumbers {
+  const char* file;
+  double fx, fy, cx, cy;
+  std::array<double, 4> k;
+};
+constexpr YamlNumbers kYamlNumbers[] = {
+    {"front.yaml", 3.0245305983229298e+02, 3.2074618594392325e+02, 4.9664001463163459e+02, 3.3119980984361649e+02,
+     {-4.3735601598704078e-02, 2.1692522970939803e-02, -2.6388839028513571e-02, 8.4123126605702321e-03}},
+    {"back.yaml", 3.0434907840374234e+02, 3.2477726176795460e+02, 4.8133979392511606e+02, 3.1646476882040702e+02,
+     {-4.1568299226312187e-02, 3.1480645089822291e-03, -2.3982702848139551e-03, 2.3821781880039081e-05}},
+    {"left.yaml", 3.0334009006384287e+02, 3.2229678244636966e+02, 4.8649280066241465e+02, 3.2388095214561167e+02,
+     {-3.5510560636666778e-02, -1.9848228876245811e-02, 2.6080053057044101e-02, -9.7183762742328750e-03}},
+    {"right.yaml", 3.0290778983957682e+02, 3.2250139109237318e+02, 4.5799765697290070e+02, 3.1001321001054703e+02,
+     {-4.1177772399310822e-02, 4.6179881138489094e-03, -4.4499171471619296e-03, 8.2316738506075550e-04}},
+};
+
+// The field of view derived from these numbers is FieldOfViewStaysInsideImage's subject.
 TEST_P(KannalaBrandtYamlTest, ReadsTheFile) {
+  const YamlNumbers* expected = nullptr;
+  for (const YamlNumbers& n : kYamlNumbers) {
+    if (std::string(n.file) == GetParam()) expected = &n;
+  }
+  ASSERT_NE(expected, nullptr) << GetParam();
   const KannalaBrandtModel model = ReadOrDie(GetParam());
   EXPECT_EQ(model.width, 960);
   EXPECT_EQ(model.height, 640);
-  EXPECT_GT(model.fx, 250.0);
-  EXPECT_GT(model.max_incidence_rad, 0.5);
-  EXPECT_LE(model.max_incidence_rad, std::numbers::pi);
+  EXPECT_EQ(model.fx, expected->fx);
+  EXPECT_EQ(model.fy, expected->fy);
+  // The project puts the first pixel's centre at 0.5.
+  EXPECT_EQ(model.cx, expected->cx + 0.5);
+  EXPECT_EQ(model.cy, expected->cy + 0.5);
+  for (int i = 0; i < 4; ++i) EXPECT_EQ(model.k[i], expected->k[i]) << "k" << i + 1;
 }
 
 TEST_P(KannalaBrandtYamlTest, AgreesWithOpenCvFisheye) {
