@@ -4,8 +4,8 @@
 // camera, a homography from its undistorted image to a 1 cm/px bird's-eye canvas). From the
 // homographies come ground points with their raw fisheye pixels, from those SolveCameraPose
 // gives each camera's pose, and the poses make the example's rig. With
-// EXCAVIEW_WRITE_EXAMPLES=1 the test writes the point files and rig.yaml; otherwise it checks
-// that the shipped ones match.
+// EXCAVIEW_WRITE_EXAMPLES=1 the test writes the point files and rig.yaml and skips the
+// comparison; otherwise it checks that the shipped ones match.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -247,7 +247,9 @@ TEST(SvsReal4Cam, PosesFromTheHomographiesPutTheCamerasAroundTheCar) {
       std::ofstream(ExampleDir() / "points" / (c.svs.id + ".csv")) << PairsCsv(c.svs, c.pairs);
     }
     ASSERT_TRUE(WriteRig(rig, rig.path).ok());
-    std::printf("wrote %s and points/*.csv\n", rig.path.c_str());
+    // Read back now, the files would be compared with themselves.
+    GTEST_SKIP() << "wrote " << rig.path << " and points/*.csv; without EXCAVIEW_WRITE_EXAMPLES the test "
+                 << "checks them against what it computes";
   }
   // The shipped files are what this test computes (regenerate: EXCAVIEW_WRITE_EXAMPLES=1).
   auto shipped = ReadRig(ExampleDir() / "rig.yaml");
