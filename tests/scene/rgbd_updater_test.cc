@@ -47,7 +47,13 @@ class DepthMeshUpdaterTest : public ::testing::Test {
 };
 
 TEST_F(DepthMeshUpdaterTest, MeshIsPosedByForwardKinematicsOfTheArm) {
-  const RgbdSensor sensor = Sensor();
+  RgbdSensor sensor = Sensor();
+  // Turned as well as moved on the link (URDF rpy -25, -17, -90 deg), so that composing the
+  // two transforms in the wrong order gives a different pose.
+  sensor.link_from_sensor.linear() = (Eigen::AngleAxisd(-90 * M_PI / 180, Eigen::Vector3d::UnitZ()) *
+                                      Eigen::AngleAxisd(-17 * M_PI / 180, Eigen::Vector3d::UnitY()) *
+                                      Eigen::AngleAxisd(-25 * M_PI / 180, Eigen::Vector3d::UnitX()))
+                                         .toRotationMatrix();
   auto updater = DepthMeshUpdater::Create(device_, *machine_, sensor);
   ASSERT_TRUE(updater.ok()) << updater.status();
   JointAngles angles = machine_->NeutralPose();
@@ -55,10 +61,25 @@ TEST_F(DepthMeshUpdaterTest, MeshIsPosedByForwardKinematicsOfTheArm) {
   ASSERT_TRUE((*updater)->Update(Frame(1'000'000), angles, 1'000'000).ok());
   auto current = (*updater)->Current(1'000'000);
   ASSERT_NE(current, nullptr);
-  // The centre ray's point is 2 m along the sensor's z from where the arm link puts it.
-  const Eigen::Isometry3d upper_from_arm = machine_->UpperFromLinks(*machine_->Validate(angles))[machine_->LinkIndex("arm_link")];
+  // The arm link's pose worked out from the zx200 URDF's joint origins rather than by the
+  // machine model: in `upper` (which turns with the swing) the swing joint sits on the axis,
+  // 1.1206 m above the URDF root, whose origin is 3.4 mm below the crawler's lowest point (the
+  // ground); boom and arm both pitch about y, by their origins' fixed pitch plus the joint angle.
+  const double boom_pitch = 0.559128443 + angles.at("boom_joint");
+  const double arm_pitch = boom_pitch + 0.296194591 + angles.at("arm_joint");
+  const Eigen::Vector3d boom_pivot = Eigen::Vector3d(0.0, 0.0, 1.1206 - 0.0034129) +
+                                     Eigen::Vector3d(0.22767, -0.040187, 0.83669);
+  const Eigen::Vector3d arm_pivot =
+      boom_pivot + Eigen::AngleAxisd(boom_pitch, Eigen::Vector3d::UnitY()) * Eigen::Vector3d(4.7878, 0.010957, 2.9959);
+  const Eigen::Isometry3d upper_from_arm =
+      Eigen::Translation3d(arm_pivot) * Eigen::AngleAxisd(arm_pitch, Eigen::Vector3d::UnitY());
   const Eigen::Isometry3d upper_from_sensor = upper_from_arm * sensor.link_from_sensor;
-  EXPECT_TRUE(current->mesh.upper_from_sensor.isApprox(upper_from_sensor, 1e-12));
+  // 0.0034129 is the crawler mesh's lowest vertex, rounded.
+  EXPECT_LT((current->mesh.upper_from_sensor.translation() - upper_from_sensor.translation()).norm(), 1e-6)
+      << current->mesh.upper_from_sensor.translation().transpose();
+  EXPECT_TRUE(current->mesh.upper_from_sensor.linear().isApprox(upper_from_sensor.linear(), 1e-9))
+      << current->mesh.upper_from_sensor.linear();
+  // The centre ray's point is 2 m along the sensor's z from where the arm link puts it.
   const DepthMesh& mesh = current->mesh;
   const size_t centre = static_cast<size_t>(12) * mesh.cols + 16;  // pixel (32, 24)
   const Eigen::Vector3d expected = upper_from_sensor * Eigen::Vector3d(0.5 / 60.0 * 2.0, 0.5 / 60.0 * 2.0, 2.0);
