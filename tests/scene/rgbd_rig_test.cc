@@ -56,9 +56,12 @@ TEST_F(RgbdRigTest, ReadsEveryFieldAndWritesItBack) {
   // rpy as URDF: the optical axis of rpy (-25, -17, -90) deg.
   const Eigen::Matrix3d rot = calib::RotationFromRpy(-25 * M_PI / 180, -17 * M_PI / 180, -90 * M_PI / 180);
   EXPECT_TRUE(s.link_from_sensor.linear().isApprox(rot, 1e-12));
+  EXPECT_DOUBLE_EQ(s.intrinsics.fx, 457.0);
   EXPECT_DOUBLE_EQ(s.intrinsics.fy, 458.0);
   EXPECT_DOUBLE_EQ(s.intrinsics.cx, 320.5);
+  EXPECT_DOUBLE_EQ(s.intrinsics.cy, 239.5);
   EXPECT_EQ(s.intrinsics.width, 640);
+  EXPECT_EQ(s.intrinsics.height, 480);
   EXPECT_DOUBLE_EQ(s.rate_hz, 30.0);
   EXPECT_DOUBLE_EQ(s.min_depth_m, 0.4);
   EXPECT_DOUBLE_EQ(s.max_depth_m, 8.0);
@@ -80,6 +83,7 @@ TEST_F(RgbdRigTest, ReadsEveryFieldAndWritesItBack) {
   EXPECT_EQ(c.intrinsics.fy, s.intrinsics.fy);
   EXPECT_EQ(c.intrinsics.cx, s.intrinsics.cx);
   EXPECT_EQ(c.intrinsics.cy, s.intrinsics.cy);
+  EXPECT_EQ(c.intrinsics.width, s.intrinsics.width);
   EXPECT_EQ(c.intrinsics.height, s.intrinsics.height);
   EXPECT_EQ(c.rate_hz, s.rate_hz);
   EXPECT_EQ(c.min_depth_m, s.min_depth_m);
