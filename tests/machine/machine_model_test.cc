@@ -2,7 +2,9 @@
 
 #include <cmath>
 #include <cstdio>
+#include <iterator>
 #include <random>
+#include <vector>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -215,21 +217,45 @@ TEST_F(Zx200, ArmReachesForwardWhenDigging) {
   EXPECT_LT(tip.z(), 1.0);  // near the ground, where it digs
 }
 
-TEST_F(Zx200, PrintsLinkBoundsAtTheNeutralPose) {
-  const JointAngles neutral = model_->NeutralPose();
-  ASSERT_TRUE(model_->Validate(neutral).ok());
-  const std::vector<Eigen::Isometry3d> frames = model_->UpperFromLinks(neutral);
+// Where each mesh lands at the neutral pose (in `upper`, which is `base` at swing 0), as
+// measured from this model to the millimetre: a COLLADA node transform left out, a mesh turned
+// from Z-up, or a link drawn in another link's frame moves a box by decimetres. Each arm link's
+// mesh must also span its own pivot and its child's, which a mesh in the wrong frame would not.
+TEST_F(Zx200, LinkBoundsAtTheNeutralPose) {
+  struct Expected {
+    const char* link;
+    Eigen::Vector3d min, max;
+    std::vector<const char*> pivots;  // link frames whose origins lie inside the mesh's box
+  };
+  const Expected expected[] = {
+      {"track_link", {-2.1233, -1.8033, 0.0}, {2.2273, 1.7742, 1.1171}, {}},
+      {"body_link", {-2.8960, -1.2739, 1.1215}, {1.7545, 1.5086, 3.4590}, {}},
+      {"boom_link", {-0.0669, -0.4452, 1.8287}, {5.1118, 0.4424, 5.3333}, {"boom_link", "arm_link"}},
+      {"arm_link", {3.7728, -0.2885, 2.6109}, {7.3043, 0.1991, 6.2618}, {"arm_link", "bucket_link"}},
+      {"bucket_link", {5.2125, -0.6215, 1.1124}, {7.2874, 0.5045, 3.0578}, {"bucket_link", "bucket_end_link"}},
+  };
+  const absl::StatusOr<JointAngles> neutral = model_->Validate(model_->NeutralPose());
+  ASSERT_TRUE(neutral.ok()) << neutral.status();
+  const std::vector<Eigen::Isometry3d> frames = model_->UpperFromLinks(*neutral);
+  for (const Expected& e : expected) {
+    SCOPED_TRACE(e.link);
+    const Eigen::AlignedBox3d box = Link(e.link).visual.Bounds().cast<double>().transformed(UpperFrom(frames, e.link));
+    EXPECT_LT((box.min() - e.min).cwiseAbs().maxCoeff(), 1e-3) << box.min().transpose();
+    EXPECT_LT((box.max() - e.max).cwiseAbs().maxCoeff(), 1e-3) << box.max().transpose();
+    for (const char* pivot : e.pivots) {
+      EXPECT_TRUE(box.contains(UpperFrom(frames, pivot).translation())) << pivot;
+    }
+  }
+  // Every mesh is listed above, and none is under the ground.
+  int with_mesh = 0;
   for (size_t i = 0; i < model_->links().size(); ++i) {
     const MachineLink& link = model_->links()[i];
     if (link.visual.empty()) continue;
+    ++with_mesh;
     const Eigen::AlignedBox3d box = link.visual.Bounds().cast<double>().transformed(frames[i]);
-    std::printf("%-12s base x %6.2f..%6.2f  y %6.2f..%6.2f  z %6.2f..%6.2f\n", link.name.c_str(),
-                box.min().x(), box.max().x(), box.min().y(), box.max().y(), box.min().z(),
-                box.max().z());
-    EXPECT_GE(box.min().z(), -1e-5) << link.name;  // nothing under the ground at the neutral pose
+    EXPECT_GE(box.min().z(), -1e-5) << link.name;
   }
-  const Eigen::Vector3d t = model_->base_from_root().translation();
-  std::printf("base_from_root translation %.6f %.6f %.6f\n", t.x(), t.y(), t.z());
+  EXPECT_EQ(with_mesh, static_cast<int>(std::size(expected)));
 }
 
 TEST_F(Zx200, NeutralPoseIsMidRange) {
