@@ -627,7 +627,8 @@ TEST_F(FidelityTest, ViewCacheRendersWhatTheDirectPathRenders) {
           const cv::Mat worst_channel = cv::max(cv::max(channels[0], channels[1]), channels[2]);
           const int off = cv::countNonZero(worst_channel > 12);
           EXPECT_LE(off, view->width * view->height / 2000) << preset << " t=" << t;
-          EXPECT_LT(cv::mean(diff)[0], 0.3) << preset << " t=" << t;
+          // Over all three channels (measured: at most 0.0013 levels).
+          EXPECT_LT(cv::mean(diff.reshape(1))[0], 0.3) << preset << " t=" << t;
         }
       }
       // The first frame of a view is drawn without the cache (the raster path, compared
