@@ -194,9 +194,30 @@ TEST_F(HandEyeSimTest, BoomAndArmAloneAreOneAxisMotion) {
       << result->warnings[0];
   EXPECT_EQ(result->start_method, "guess");
   EXPECT_LT(result->motion_axis_spread_deg, 1e-3);
-  std::printf("one-axis motion: arm_from_sensor %.3f deg %.2f cm from the truth\n",
-              AngleDeg(result->link_from_sensor, rig_->rgbd->link_from_sensor),
-              DistanceCm(result->link_from_sensor, rig_->rgbd->link_from_sensor));
+  // What such motion determines: boom and arm turn about parallel axes through different
+  // pivots, so the sensor's rotation and its position across the axis are fixed by the images;
+  // sliding the sensor and the board together along the axis changes no pixel, so the position
+  // along it is whatever the refinement drifted to (measured: 7.5 cm off where the guess was
+  // 3.0 cm), and nothing is asserted about it.
+  const Eigen::Isometry3d& truth = rig_->rgbd->link_from_sensor;
+  const Eigen::Vector3d axis_in_link =
+      Eigen::AngleAxisd(views.front().base_from_link.linear().transpose() * views.back().base_from_link.linear()).axis();
+  const Eigen::Vector3d error_cm = 100.0 * (result->link_from_sensor.translation() - truth.translation());
+  const Eigen::Vector3d guess_error_cm = 100.0 * (guess.translation() - truth.translation());
+  const double across_cm = (error_cm - error_cm.dot(axis_in_link) * axis_in_link).norm();
+  const double guess_across_cm = (guess_error_cm - guess_error_cm.dot(axis_in_link) * axis_in_link).norm();
+  std::printf("one-axis motion: arm_from_sensor %.3f deg from the truth, %.2f cm across the motion axis (the guess "
+              "%.2f), %.2f cm along it (the guess %.2f); rms %.3f px (start %.3f)\n",
+              AngleDeg(result->link_from_sensor, truth), across_cm, guess_across_cm, error_cm.dot(axis_in_link),
+              guess_error_cm.dot(axis_in_link), result->rms_px, result->start_rms_px);
+  // Measured: 0.04 deg from a 2 degree guess (as with motion about every axis).
+  EXPECT_LT(AngleDeg(result->link_from_sensor, truth), 0.3);
+  // Measured: 0.97 cm from the guess's 4.1 cm (about twice the 0.54 cm of motion about every
+  // axis: seven poses about one axis constrain it less).
+  EXPECT_LT(across_cm, 2.0);
+  // Measured: 0.57 px from the guess's 3.7 px; the detector's corners on exact images. Alone it
+  // would not do: with the sensor's position held at the guess the rest fits to 0.66 px.
+  EXPECT_LT(result->rms_px, 0.8);
 }
 
 TEST_F(HandEyeSimTest, FewPosesWarnAndTooFewAreAnError) {
