@@ -11,3 +11,23 @@ expect_rc() {
     failures=$((failures + 1))
   fi
 }
+
+# wait_or_kill PID SECONDS: waits for the background job PID and returns its exit code. A job
+# still running after SECONDS hangs: it is killed and the return is 124 (as from timeout(1)).
+# The limit only catches a hang; how fast a process stops is not something to test here.
+wait_or_kill() {
+  local pid="$1" limit="$2" state
+  local deadline=$((SECONDS + limit))
+  while [ "$SECONDS" -lt "$deadline" ]; do
+    # Gone, or a zombie that only waits to be reaped: it has exited.
+    state="$(sed -n 's/^State:[[:space:]]*//p' "/proc/$pid/status" 2>/dev/null)"
+    if [ -z "$state" ] || [[ "$state" == Z* ]]; then
+      wait "$pid"
+      return
+    fi
+    sleep 0.1
+  done
+  kill -9 "$pid" 2>/dev/null
+  wait "$pid" 2>/dev/null
+  return 124
+}

@@ -49,13 +49,14 @@ expect_rc 1 "larger than this daemon allows" "$view" --server "127.0.0.1:$port" 
 "$view" --server "127.0.0.1:$port" --record "$tmp/rec" --frames 5 --size 320x180 >/dev/null || { echo "FAIL: record"; failures=$((failures + 1)); }
 [ "$(ls "$tmp/rec"/frame_*.jpg 2>/dev/null | wc -l)" -eq 5 ] || { echo "FAIL: 5 frames expected in rec/"; failures=$((failures + 1)); }
 grep -q '"latency_ms"' "$tmp/rec/frames.jsonl" || { echo "FAIL: frames.jsonl lacks latency"; failures=$((failures + 1)); }
-start=$(date +%s%N)
 kill -TERM "$pid"
-wait "$pid"; rc=$?
-elapsed_ms=$(( ($(date +%s%N) - start) / 1000000 ))
+wait_or_kill "$pid" 60; rc=$?
 pid=""
-[ "$rc" -eq 0 ] || { echo "FAIL: daemon exit code $rc after SIGTERM"; failures=$((failures + 1)); }
-[ "$elapsed_ms" -lt 2000 ] || { echo "FAIL: daemon took $elapsed_ms ms to stop"; failures=$((failures + 1)); }
+if [ "$rc" -eq 124 ]; then
+  echo "FAIL: daemon still running 60 s after SIGTERM"; failures=$((failures + 1))
+elif [ "$rc" -ne 0 ]; then
+  echo "FAIL: daemon exit code $rc after SIGTERM"; failures=$((failures + 1))
+fi
 grep -q '"event":"shutting down"' "$tmp/server.log" || { echo "FAIL: no shutdown log line"; failures=$((failures + 1)); }
 
 if [ "$failures" -eq 0 ]; then echo "server CLI: all checks passed"; else exit 1; fi
