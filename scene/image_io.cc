@@ -150,13 +150,11 @@ absl::Status JpegCodec::Encode(const cv::Mat& rgb, int quality, std::vector<std:
 absl::StatusOr<cv::Mat> JpegCodec::Decode(const std::uint8_t* data, size_t size, int scale_denom) {
   if (scale_denom != 1 && scale_denom != 2 && scale_denom != 4 && scale_denom != 8)
     return absl::InvalidArgumentError(absl::StrCat("JPEG decode scale must be 1, 2, 4 or 8, got ", scale_denom));
-  int width = 0, height = 0, subsamp = 0, colorspace = 0;
+  const absl::StatusOr<std::pair<int, int>> full = ReadSize(data, size);
+  if (!full.ok()) return full.status();
   auto* handle = static_cast<tjhandle>(decompressor_);
-  if (size == 0 || tjDecompressHeader3(handle, data, static_cast<unsigned long>(size), &width, &height, &subsamp, &colorspace) != 0) {
-    return absl::InvalidArgumentError(absl::StrCat("not a decodable JPEG: ", size == 0 ? "empty" : tjGetErrorStr2(handle)));
-  }
-  const int w = TJSCALED(width, (tjscalingfactor{1, scale_denom}));
-  const int h = TJSCALED(height, (tjscalingfactor{1, scale_denom}));
+  const int w = TJSCALED(full->first, (tjscalingfactor{1, scale_denom}));
+  const int h = TJSCALED(full->second, (tjscalingfactor{1, scale_denom}));
   cv::Mat rgb(h, w, CV_8UC3);
   if (tjDecompress2(handle, data, static_cast<unsigned long>(size), rgb.data, w, static_cast<int>(rgb.step), h,
                     TJPF_RGB, TJFLAG_FASTDCT) != 0) {
@@ -171,6 +169,9 @@ absl::StatusOr<std::pair<int, int>> JpegCodec::ReadSize(const std::uint8_t* data
   if (size == 0 || tjDecompressHeader3(handle, data, static_cast<unsigned long>(size), &width, &height, &subsamp, &colorspace) != 0) {
     return absl::InvalidArgumentError(absl::StrCat("not a JPEG: ", size == 0 ? "empty" : tjGetErrorStr2(handle)));
   }
+  // A stream cut before its frame header reads as one that holds only tables: TurboJPEG
+  // reports success and a size of 0 x 0.
+  if (width <= 0 || height <= 0) return absl::InvalidArgumentError("not a JPEG: the data ends before the image size");
   return std::make_pair(width, height);
 }
 
