@@ -40,7 +40,8 @@ struct DaemonOptions {
   double stale_after_s = 0.25;
   std::int64_t max_message_bytes = kDefaultMaxMessageBytes;
   std::int64_t max_image_bytes = kDefaultMaxImageBytes;
-  // When set, every accepted machine message is appended to this recording.
+  // When set, every machine message, with the ack it got, is appended to this recording (a
+  // replay skips the parts that were rejected).
   std::filesystem::path record_path;
   // Camera JPEGs are decoded at 1/decode_scale of their size (1, 2 or 4; TurboJPEG scales in
   // its inverse DCT). Four 2048 x 2048 cameras at 15 Hz take about two cores to decode at full

@@ -29,7 +29,7 @@ constexpr char kUsage[] = R"(excaview-server: the excaview render daemon (gRPC, 
   --rig FILE                 rig file (overrides the config's)
   --listen HOST:PORT         address to serve (default 127.0.0.1:50051; 0.0.0.0:PORT for
                              the network)
-  --record FILE              record every accepted machine message into FILE (replayable)
+  --record FILE              record every machine message with its ack into FILE (replayable)
   --decode-scale N           decode camera JPEGs at 1/N size: 1 (default), 2 or 4. Four
                              2048 x 2048 cameras at 15 Hz need about two cores at 1/1 and a
                              third of that at 1/2 (docs/PERFORMANCE.md)
