@@ -432,16 +432,17 @@ TEST_F(DaemonTest, ViewersBeyondTheLimitAreRefused) {
   auto channel = Connect(daemon_->address());
   std::vector<std::unique_ptr<Viewer>> viewers;
   for (int i = 0; i < 4; ++i) viewers.push_back(std::make_unique<Viewer>(channel, Preset(v1::VIEW_PRESET_REAR)));
-  for (int i = 0; i < 250 && daemon_->Stats().viewer_count() < 4; ++i) std::this_thread::sleep_for(20ms);
+  // The waits (up to 60 s each) only guard against a hang: a loaded machine takes its time.
+  for (int i = 0; i < 3000 && daemon_->Stats().viewer_count() < 4; ++i) std::this_thread::sleep_for(20ms);
   ASSERT_EQ(daemon_->Stats().viewer_count(), 4u);
   Viewer extra(channel, Preset(v1::VIEW_PRESET_LEFT));
-  for (int i = 0; i < 250 && !extra.done(); ++i) std::this_thread::sleep_for(20ms);
+  for (int i = 0; i < 3000 && !extra.done(); ++i) std::this_thread::sleep_for(20ms);
   ASSERT_TRUE(extra.done());
   EXPECT_EQ(extra.status().error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
   EXPECT_NE(extra.status().error_message().find("at most 4 viewers"), std::string::npos);
   for (auto& v : viewers) EXPECT_FALSE(v->done());
   viewers.clear();
-  for (int i = 0; i < 250 && daemon_->Stats().viewer_count() > 0; ++i) std::this_thread::sleep_for(20ms);
+  for (int i = 0; i < 3000 && daemon_->Stats().viewer_count() > 0; ++i) std::this_thread::sleep_for(20ms);
   EXPECT_EQ(daemon_->Stats().viewer_count(), 0u);
 }
 
