@@ -19,6 +19,42 @@ if(CCACHE_PROGRAM)
   set(CMAKE_CXX_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
 endif()
 
+# The x86-64 level every file is built for. `auto` (the default) takes x86-64-v3 (AVX2, FMA,
+# BMI2: Intel since 2013, AMD since 2015) when the compiler offers it and the machine that
+# builds runs it, and the compiler's own default otherwise; the renderer's SSE4.1 paths are
+# there either way (scene/CMakeLists.txt). A binary for a level refuses to start on a CPU
+# without it (calib/cpu_check.cc). One level for the whole build: Eigen aligns its fixed-size
+# types by the instruction set, so files built for two levels would disagree on the layout of
+# the structs they pass each other. (Floating-point results then differ between the levels in
+# the last bits, as GCC contracts a * b + c into FMA: the tests hold either to the same bounds.)
+# A -march in CMAKE_CXX_FLAGS wins over all of this.
+option(EXCAVIEW_PORTABLE "Plain C++ instead of the SSSE3/SSE4.1 paths (to test the fallbacks)" OFF)
+set(EXCAVIEW_ARCH "auto" CACHE STRING "x86-64 level of the build: auto, x86-64-v3, x86-64-v2 or default")
+set_property(CACHE EXCAVIEW_ARCH PROPERTY STRINGS auto x86-64-v3 x86-64-v2 default)
+set(excaview_arch "${EXCAVIEW_ARCH}")
+if(CMAKE_CXX_FLAGS MATCHES "-march=" OR EXCAVIEW_PORTABLE OR NOT CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  set(excaview_arch default)
+elseif(excaview_arch STREQUAL "auto")
+  set(excaview_arch default)
+  if(NOT CMAKE_CROSSCOMPILING)
+    include(CheckCXXSourceRuns)
+    set(CMAKE_REQUIRED_FLAGS -march=x86-64-v3)
+    check_cxx_source_runs("int main() { __builtin_cpu_init(); return __builtin_cpu_supports(\"x86-64-v3\") ? 0 : 1; }"
+                          EXCAVIEW_BUILD_HOST_HAS_X86_64_V3)
+    unset(CMAKE_REQUIRED_FLAGS)
+    if(EXCAVIEW_BUILD_HOST_HAS_X86_64_V3)
+      set(excaview_arch x86-64-v3)
+    endif()
+  endif()
+elseif(NOT excaview_arch MATCHES "^(x86-64-v3|x86-64-v2|default)$")
+  message(FATAL_ERROR "EXCAVIEW_ARCH must be auto, x86-64-v3, x86-64-v2 or default, not '${EXCAVIEW_ARCH}'")
+endif()
+if(NOT excaview_arch STREQUAL "default")
+  string(APPEND CMAKE_CXX_FLAGS " -march=${excaview_arch}")
+endif()
+set(EXCAVIEW_TARGET_LEVEL "${excaview_arch}")
+message(STATUS "excaview: building for ${excaview_arch} (EXCAVIEW_ARCH=${EXCAVIEW_ARCH})")
+
 # Warnings live on an interface target so that third-party headers stay quiet.
 add_library(excaview_warnings INTERFACE)
 target_compile_options(excaview_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow

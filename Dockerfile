@@ -19,11 +19,14 @@ COPY . .
 # A one-off build in a fresh container gains nothing from ccache; the tests are not shipped.
 # excaview-bench is built where the tree has it (bench/CMakeLists.txt).
 ARG EXCAVIEW_JOBS=2
+# auto builds for x86-64-v3 when the building machine has it (CMakeLists.txt); such an image
+# refuses to start on an older CPU. --build-arg EXCAVIEW_ARCH=default: an image for any x86-64.
+ARG EXCAVIEW_ARCH=auto
 ENV CCACHE_DISABLE=1
 RUN set -eu; \
     targets="excaview-server excaview-view excaview-sim"; \
     if grep -qs 'add_executable(excaview-bench' bench/CMakeLists.txt; then targets="$targets excaview-bench"; fi; \
-    EXCAVIEW_BUILD_DIR=/src/build EXCAVIEW_JOBS="$EXCAVIEW_JOBS" EXCAVIEW_CMAKE_ARGS="-DEXCAVIEW_BUILD_TESTS=OFF" \
+    EXCAVIEW_BUILD_DIR=/src/build EXCAVIEW_JOBS="$EXCAVIEW_JOBS" EXCAVIEW_CMAKE_ARGS="-DEXCAVIEW_BUILD_TESTS=OFF -DEXCAVIEW_ARCH=$EXCAVIEW_ARCH" \
       scripts/build $targets; \
     mkdir -p /out/bin; \
     for t in $targets; do cp "$(find build -maxdepth 2 -type f -name "$t")" /out/bin/; done; \

@@ -8,8 +8,9 @@ target_link_libraries(excaview-microbench PRIVATE excaview_sim benchmark::benchm
 target_compile_definitions(excaview-microbench PRIVATE EXCAVIEW_ASSETS_DIR="${PROJECT_SOURCE_DIR}/assets")
 
 add_executable(excaview-bench harness_main.cc)
-target_link_libraries(excaview-bench PRIVATE excaview_proto excaview_cli_args absl::strings absl::str_format
-                      excaview_warnings)
+# excaview_calib for its CPU check alone (calib/cpu_check.cc).
+target_link_libraries(excaview-bench PRIVATE excaview_proto excaview_cli_args excaview_calib absl::strings
+                      absl::str_format excaview_warnings)
 
 # The harness's smoke run (a few seconds at 320 x 180): CI checks that it works, not how fast.
 if(EXCAVIEW_BUILD_TESTS)

@@ -34,7 +34,8 @@ target_link_libraries(excaview_scene
 # override one given for the whole build (-march=native in CMAKE_CXX_FLAGS, say), and with
 # AVX in the other files and not in these, Eigen's fixed-size types would differ in
 # alignment between them: the program then hands structs across files in two layouts.
-option(EXCAVIEW_PORTABLE "Plain C++ instead of the SSSE3/SSE4.1 paths (to test the fallbacks)" OFF)
+# (EXCAVIEW_PORTABLE is declared in the top-level CMakeLists.txt, which then builds for the
+# compiler's default level.)
 include(CheckCXXCompilerFlag)
 set(EXCAVIEW_X86_64_V2_FLAGS -mssse3 -msse4.1 -msse4.2 -mpopcnt)
 check_cxx_compiler_flag("${EXCAVIEW_X86_64_V2_FLAGS}" EXCAVIEW_HAS_X86_64_V2)

@@ -27,7 +27,7 @@ excaview_test_suite(sim LIBS excaview_sim)
 # it (they skip when it is not built, as in a build of the test suites alone).
 target_compile_definitions(sim_tests PRIVATE EXCAVIEW_CALIB_PROGRAM="$<TARGET_FILE:excaview-calib>")
 excaview_test_suite(server LIBS excaview_server excaview_sim)
-excaview_test_suite(tools LIBS excaview_view_orbit)
+excaview_test_suite(tools LIBS excaview_view_orbit excaview_calib)  # calib: its CPU check
 
 add_test(NAME RenderCli.BadInputIsAClearError
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/render_cli_test.sh
@@ -50,7 +50,8 @@ set_tests_properties(SimCli.ReplayFeedsADaemonOverTheNetwork PROPERTIES LABELS c
 
 add_test(NAME ServerCli.BadInputAndALiveDaemon
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/server_cli_test.sh
-                 $<TARGET_FILE:excaview-server> $<TARGET_FILE:excaview-view> $<TARGET_FILE:excaview-sim> ${EXCAVIEW_ASSETS_DIR})
+                 $<TARGET_FILE:excaview-server> $<TARGET_FILE:excaview-view> $<TARGET_FILE:excaview-sim> ${EXCAVIEW_ASSETS_DIR}
+                 ${EXCAVIEW_TARGET_LEVEL})
 set_tests_properties(ServerCli.BadInputAndALiveDaemon PROPERTIES LABELS cli TIMEOUT 300)
 
 # The interactive window under Xvfb against a real daemon; skipped (77) when no X server can

@@ -36,6 +36,7 @@ target_link_libraries(excaview_view_orbit PRIVATE excaview_warnings)
 find_package(OpenCV 4 REQUIRED COMPONENTS highgui imgcodecs imgproc)
 pkg_check_modules(XCB REQUIRED IMPORTED_TARGET xcb)
 add_executable(excaview-view view_main.cc view_window.cc view_health.cc)
-target_link_libraries(excaview-view PRIVATE excaview_proto excaview_cli_args excaview_view_orbit
+# excaview_calib for its CPU check alone (calib/cpu_check.cc): the client uses nothing else of it.
+target_link_libraries(excaview-view PRIVATE excaview_proto excaview_cli_args excaview_view_orbit excaview_calib
                       opencv_highgui opencv_imgcodecs opencv_imgproc PkgConfig::XCB
                       absl::strings absl::str_format excaview_warnings)

@@ -7,6 +7,7 @@ server="$1"
 view="$2"
 sim="$3"
 assets="$4"
+level="${5:-default}"  # the x86-64 level of the build (EXCAVIEW_ARCH)
 tmp="$(mktemp -d)"
 pid=""
 trap '[ -n "$pid" ] && kill -9 "$pid" 2>/dev/null; rm -rf "$tmp"' EXIT
@@ -14,6 +15,14 @@ source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 rig="$assets/sim_rig/rig_512.yaml"
 
 expect_rc 2 "give --sim, --rig FILE or --config FILE" "$server"
+# A build for an x86-64 level on a CPU without it stops before anything runs, saying why
+# (calib/cpu_check.cc; the variable makes it refuse this CPU); other builds have no check.
+if [ "$level" != default ]; then
+  EXCAVIEW_TEST_REFUSE_CPU=1 expect_rc 70 "built for $level, which this CPU does not have" "$server" --help
+  EXCAVIEW_TEST_REFUSE_CPU=1 expect_rc 70 "rebuild with -DEXCAVIEW_ARCH=default" "$view" --help
+else
+  EXCAVIEW_TEST_REFUSE_CPU=1 expect_rc 0 "excaview-server" "$server" --help
+fi
 expect_rc 2 "config file not found" "$server" --config "$tmp/none.yaml"
 printf 'listen: 127.0.0.1:0\nlimits:\n  max_viewers: 4\n  max_colour: 3\n' > "$tmp/bad.yaml"
 expect_rc 2 "bad.yaml:4: unknown key 'max_colour' in limits" "$server" --config "$tmp/bad.yaml"
