@@ -105,9 +105,9 @@ class Daemon::IngestService final : public v1::MachineIngest::Service {
     Log(LogLevel::kInfo, "ingest", {{"event", replaced ? "machine stream replaced" : "machine disconnected"},
                                     {"peer", context->peer()}, {"frames", std::to_string(frames)}});
     if (d_->stopping_) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "daemon shutting down");
-    // The newer stream cancelled this one (TryCancel above), so its client sees CANCELLED
-    // whatever is returned here: a stream blocked in Read cannot be ended any other way.
-    if (replaced) return grpc::Status(grpc::StatusCode::CANCELLED, "a newer ingest stream replaced this one");
+    // The newer stream cancelled this one (TryCancel above): its client sees CANCELLED
+    // whatever is returned here, as a stream blocked in Read cannot be ended any other way.
+    if (replaced) return grpc::Status::CANCELLED;
     return grpc::Status::OK;
   }
 
@@ -454,7 +454,7 @@ absl::Status Daemon::RenderFrame(const PreparedState& state, const ResolvedView&
   // the render takes: stale when no message has arrived for stale_after_s.
   const std::int64_t now = NowUnixUs();
   const std::int64_t stale_us = static_cast<std::int64_t>(options_.stale_after_s * 1e6);
-  const bool stale = !ingest_->connected() || now - ingest_->Latest()->received_unix_us > stale_us;
+  const bool stale = !SensorsLive(now);
   scene::RenderOptions options = view.options;
   options.dome = options_.dome_sampling;
   renderer_->Render(*state.frame, view.camera, options, &rgb, cache);
@@ -588,39 +588,44 @@ absl::StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& optio
   d->pipeline_->Start();
   grpc::HealthCheckServiceInterface* health = d->server_->GetHealthCheckService();
   for (const char* service : {"", "excaview.v1.MachineIngest"}) health->SetServingStatus(service, true);
-  health->SetServingStatus(kOperatorViewService, d->Live());
   d->health_thread_ = std::thread([daemon = d.get()] { daemon->WatchHealth(); });
   Log(LogLevel::kInfo, "daemon", {{"event", "listening"}, {"address", d->address_},
                                   {"cameras", std::to_string(d->renderer_->rig().cameras.size())}});
   return d;
 }
 
-bool Daemon::Live() const {
-  if (pipeline_->Latest() == nullptr || !ingest_->connected()) return false;
+bool Daemon::SensorsLive(std::int64_t now_unix_us) const {
+  if (!ingest_->connected()) return false;
   const auto latest = ingest_->Latest();
   return latest != nullptr &&
-         NowUnixUs() - latest->received_unix_us <= static_cast<std::int64_t>(options_.stale_after_s * 1e6);
+         now_unix_us - latest->received_unix_us <= static_cast<std::int64_t>(options_.stale_after_s * 1e6);
 }
 
 void Daemon::WatchHealth() {
   // Data goes stale by time passing, with no event to hook: look ten times a second, well
   // inside the default 250 ms staleness limit.
-  bool serving = Live();
+  std::optional<bool> serving;
+  std::unique_lock<std::mutex> lock(health_mu_);
   while (!stopping_) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    if (stopping_) break;
-    const bool live = Live();
-    if (live == serving) continue;
-    serving = live;
-    server_->GetHealthCheckService()->SetServingStatus(kOperatorViewService, live);
-    Log(LogLevel::kInfo, "daemon", {{"event", live ? "live data" : "no live data"}});
+    const bool live = pipeline_->Latest() != nullptr && SensorsLive(NowUnixUs());
+    if (live != serving) {
+      if (serving) Log(LogLevel::kInfo, "daemon", {{"event", live ? "live data" : "no live data"}});
+      serving = live;
+      server_->GetHealthCheckService()->SetServingStatus(kOperatorViewService, live);
+    }
+    health_wake_.wait_for(lock, std::chrono::milliseconds(100), [this] { return stopping_.load(); });
   }
 }
 
 void Daemon::Shutdown(std::chrono::milliseconds grace) {
   if (stopping_.exchange(true)) return;
   Log(LogLevel::kInfo, "daemon", {{"event", "shutting down"}});
-  if (health_thread_.joinable()) health_thread_.join();  // it sees stopping_ within 100 ms
+  {
+    // Under the watcher's lock: it either has not checked stopping_ yet or is waiting.
+    std::lock_guard<std::mutex> lock(health_mu_);
+  }
+  health_wake_.notify_all();
+  if (health_thread_.joinable()) health_thread_.join();
   if (server_) {
     server_->GetHealthCheckService()->Shutdown();
     // Our loops see stopping_ within ~50 ms and end their streams; the deadline cancels the rest.

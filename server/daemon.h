@@ -10,6 +10,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <filesystem>
 #include <map>
 #include <memory>
@@ -40,8 +41,7 @@ struct DaemonOptions {
   double stale_after_s = 0.25;
   std::int64_t max_message_bytes = kDefaultMaxMessageBytes;
   std::int64_t max_image_bytes = kDefaultMaxImageBytes;
-  // When set, every machine message, with the ack it got, is appended to this recording (a
-  // replay skips the parts that were rejected).
+  // When set, every machine message, with the ack it got, is appended to this recording.
   std::filesystem::path record_path;
   // Camera JPEGs are decoded at 1/decode_scale of their size (1, 2 or 4; TurboJPEG scales in
   // its inverse DCT). Four 2048 x 2048 cameras at 15 Hz take about two cores to decode at full
@@ -96,11 +96,11 @@ class Daemon {
     std::shared_ptr<TimingWindow> latency;  // also gives the frame rate
   };
 
-  // True while viewers get live pictures: a state has been prepared and the machine's stream
-  // is connected with its newest message within stale_after_s (the rule frames are marked
-  // STALE by).
-  bool Live() const;
-  // Keeps the health service's excaview.v1.OperatorView entry at Live() until shutdown.
+  // True while the machine's stream is connected with its newest message within
+  // stale_after_s; frames rendered otherwise are marked STALE.
+  bool SensorsLive(std::int64_t now_unix_us) const;
+  // Keeps the health service's excaview.v1.OperatorView entry SERVING while a state has been
+  // prepared and the sensors are live, until shutdown.
   void WatchHealth();
 
   // Renders `view` from `state` into a Frame (everything but sequence and sent time).
@@ -122,6 +122,8 @@ class Daemon {
   std::atomic<int> depth_streams_{0};
   std::int64_t started_unix_us_ = 0;
   std::thread health_thread_;
+  std::mutex health_mu_;
+  std::condition_variable health_wake_;  // Shutdown ends the watcher's wait
 
   std::mutex record_mu_;
   std::unique_ptr<RecordingWriter> recorder_;

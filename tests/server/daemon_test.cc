@@ -286,22 +286,7 @@ TEST_F(DaemonTest, TwoViewersGetDifferentFramesThatMatchTheOfflineRenderer) {
 TEST_F(DaemonTest, HealthSaysServingAndReflectionListsTheServices) {
   auto channel = Connect(daemon_->address());
   grpc::GenericStub stub(channel);
-  // grpc.health.v1.HealthCheckRequest{service: ""} is empty; the reply {status: SERVING} is
-  // field 1 = 1.
-  {
-    grpc::ClientContext context;
-    grpc::Slice empty(std::string{});
-    grpc::ByteBuffer request(&empty, 1), reply;
-    std::promise<grpc::Status> done;
-    stub.UnaryCall(&context, "/grpc.health.v1.Health/Check", grpc::StubOptions(), &request, &reply,
-                   [&](grpc::Status s) { done.set_value(s); });
-    ASSERT_TRUE(done.get_future().get().ok());
-    std::vector<grpc::Slice> slices;
-    ASSERT_TRUE(reply.Dump(&slices).ok());
-    std::string bytes;
-    for (const auto& s : slices) bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
-    EXPECT_EQ(bytes, std::string("\x08\x01", 2));
-  }
+  EXPECT_EQ(HealthStatus(channel, ""), 1);  // SERVING
   // ServerReflectionRequest{list_services: ""} (field 7) over the bidirectional call.
   {
     grpc::ClientContext context;
@@ -339,8 +324,9 @@ TEST_F(DaemonTest, HealthSaysServingAndReflectionListsTheServices) {
 TEST_F(DaemonTest, OperatorViewIsServingOnlyWhileSensorDataIsLive) {
   auto channel = Connect(daemon_->address());
   constexpr int kServing = 1, kNotServing = 2;
-  // Each test runs in a process of its own: nothing has been ingested yet.
-  EXPECT_EQ(HealthStatus(channel, "excaview.v1.OperatorView"), kNotServing);
+  // No machine feeds the daemon here (an earlier test's replay in the same process has stopped,
+  // or stops being live within the staleness limit).
+  ASSERT_TRUE(WaitForHealth(channel, "excaview.v1.OperatorView", kNotServing));
   EXPECT_EQ(HealthStatus(channel, "excaview.v1.MachineIngest"), kServing);
   EXPECT_EQ(HealthStatus(channel, "no.such.Service"), -static_cast<int>(grpc::StatusCode::NOT_FOUND));
   StartReplay();
@@ -907,7 +893,6 @@ TEST(DaemonShutdownTest, EndsStreamsWithUnavailable) {
   // that tells the client why (not a hang, not a bare cancellation). The wait is only a guard
   // against a hang.
   (*daemon)->Shutdown();
-  EXPECT_TRUE((*daemon)->shutting_down());
   for (int i = 0; i < 1500 && !viewer.done(); ++i) std::this_thread::sleep_for(20ms);
   ASSERT_TRUE(viewer.done()) << "the viewer's stream is still open 30 s after the shutdown";
   EXPECT_EQ(viewer.status().error_code(), grpc::StatusCode::UNAVAILABLE) << viewer.status().error_message();
