@@ -281,7 +281,7 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
     std::lock_guard<std::mutex> lock(mu_);
     if (!ok) {  // the client half-closed (or the call ended): keep serving the last view
       reading_done_ = true;
-      cv_.notify_all();
+      WakeRenderLoopLocked();
       return;
     }
     auto view = ResolveViewRequest(request_, d_->options_.view_limits);
@@ -290,7 +290,7 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
       return;
     }
     pending_ = *std::move(view);
-    cv_.notify_all();
+    WakeRenderLoopLocked();
     StartRead(&request_);
   }
 
@@ -323,7 +323,15 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
     finished_ = true;
     final_message_ = status.ok() ? "OK" : status.error_message();
     Finish(std::move(status));
+    WakeRenderLoopLocked();
+  }
+  // The render loop waits either on cv_ or, with a view already shown, in the pipeline for
+  // the next state: both have to wake for a new view, or a viewpoint that arrives while the
+  // loop waits for the next state would wait for it too (up to a sensor period).
+  void WakeRenderLoopLocked() {
     cv_.notify_all();
+    wake_ = true;
+    d_->pipeline_->Wake();
   }
 
   void RenderLoop() {
@@ -345,6 +353,7 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
         cv_.wait_for(lock, std::chrono::milliseconds(50), [&] {
           return finished_ || d_->stopping_ || (!write_in_flight_ && (pending_ || view));
         });
+        wake_ = false;
         if (finished_) return;
         if (d_->stopping_) {
           FinishLocked(grpc::Status(grpc::StatusCode::UNAVAILABLE, "daemon shutting down"));
@@ -383,7 +392,7 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
           }
         }
       } else {
-        state = d_->pipeline_->WaitNewer(rendered_state, std::chrono::milliseconds(50));
+        state = d_->pipeline_->WaitNewer(rendered_state, std::chrono::milliseconds(50), &wake_);
       }
       if (!state) {
         if (view_changed) {
@@ -434,6 +443,7 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
   v1::ViewRequest request_;  // the read in progress
   std::optional<ResolvedView> pending_;
   bool reading_done_ = false, write_in_flight_ = false, finished_ = false;
+  std::atomic<bool> wake_{false};  // set with cv_'s notifications, cleared by the loop under mu_
   std::string final_message_;
   v1::Frame out_;  // the write in progress
   std::uint64_t sequence_ = 0;

@@ -125,11 +125,20 @@ Pipeline::Outlook Pipeline::LatestAndNext() const {
   return out;
 }
 
-std::shared_ptr<const PreparedState> Pipeline::WaitNewer(std::uint64_t seen, std::chrono::milliseconds timeout) const {
+std::shared_ptr<const PreparedState> Pipeline::WaitNewer(std::uint64_t seen, std::chrono::milliseconds timeout,
+                                                         const std::atomic<bool>* interrupt) const {
   std::unique_lock<std::mutex> lock(mu_);
-  published_.wait_for(lock, timeout, [&] { return stop_.load() || (latest_ && latest_->sequence > seen); });
+  published_.wait_for(lock, timeout, [&] {
+    return stop_.load() || (latest_ && latest_->sequence > seen) || (interrupt != nullptr && interrupt->load());
+  });
   if (latest_ && latest_->sequence > seen) return latest_;
   return nullptr;
+}
+
+void Pipeline::Wake() const {
+  // Under the lock: a waiter that has just found its flag clear is then inside wait_for.
+  std::lock_guard<std::mutex> lock(mu_);
+  published_.notify_all();
 }
 
 absl::Status Pipeline::UpdateDepthMesh(const SensorSnapshot& snap) {

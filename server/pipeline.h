@@ -100,7 +100,13 @@ class Pipeline {
   };
   Outlook LatestAndNext() const;
   // Blocks until a state newer than `seen` exists, `timeout` passes or Stop() (then null).
-  std::shared_ptr<const PreparedState> WaitNewer(std::uint64_t seen, std::chrono::milliseconds timeout) const;
+  // With `interrupt`, it also returns (null unless a newer state exists) once that flag is
+  // set; whoever sets it then calls Wake(), so that a viewer waiting for the next state
+  // still sees a new viewpoint at once.
+  std::shared_ptr<const PreparedState> WaitNewer(std::uint64_t seen, std::chrono::milliseconds timeout,
+                                                 const std::atomic<bool>* interrupt = nullptr) const;
+  // Makes every WaitNewer look at its interrupt flag again.
+  void Wake() const;
 
   const TimingWindow& decode_times() const { return decode_; }
   const TimingWindow& prepare_times() const { return prepare_; }

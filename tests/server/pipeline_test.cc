@@ -1,5 +1,6 @@
-// The pipeline's own threads (each batch's jobs run once each, on the helpers and the caller)
-// and the rule by which a viewer waits for a state about to come.
+// The pipeline's own threads (each batch's jobs run once each, on the helpers and the caller),
+// the rule by which a viewer waits for a state about to come, and how a viewer's wait for
+// the next state ends early.
 #include "server/pipeline.h"
 
 #include <atomic>
@@ -10,6 +11,11 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+
+#include "scene/embree_device.h"
+#include "scene/renderer.h"
+#include "scene/rig.h"
+#include "server/sensor_ingest.h"
 
 namespace excaview::server {
 namespace {
@@ -83,6 +89,44 @@ TEST(FramePacingWait, WaitsOnlyForAStateDueWithinHalfARender) {
   EXPECT_EQ(FramePacingWait(now - milliseconds(20), now, 30.0), milliseconds(8));
   // Never more than 50 ms, whatever a huge view's renders take.
   EXPECT_EQ(FramePacingWait(now + milliseconds(100), now, 400.0), milliseconds(50));
+}
+
+// A viewer with a view on screen waits in the pipeline for the next state; a new viewpoint
+// sets its flag and wakes it, and it must return then, not at the state or the timeout.
+TEST(PipelineWait, AnInterruptEndsTheWaitForTheNextState) {
+  auto rig = scene::ReadRig(std::string(EXCAVIEW_ASSETS_DIR) + "/sim_rig/rig_512.yaml");
+  ASSERT_TRUE(rig.ok()) << rig.status();
+  auto device = scene::EmbreeDevice::Create();
+  ASSERT_TRUE(device.ok()) << device.status();
+  auto renderer = scene::Renderer::Create(*rig, *device);
+  ASSERT_TRUE(renderer.ok()) << renderer.status();
+  SensorIngest ingest((*renderer)->rig(), (*renderer)->machine(), 1 << 20);
+  Pipeline pipeline(**renderer, ingest);  // not started: no state ever comes
+
+  // Without a flag, or with one that stays clear, the wait runs to its timeout.
+  EXPECT_EQ(pipeline.WaitNewer(0, std::chrono::milliseconds(20)), nullptr);
+  std::atomic<bool> flag{false};
+  pipeline.Wake();  // a wake-up alone does not end it
+  EXPECT_EQ(pipeline.WaitNewer(0, std::chrono::milliseconds(20), &flag), nullptr);
+
+  // A flag set and woken from another thread ends a wait of a minute (the bound below only
+  // tells a wait that ended early from one that ran out).
+  std::atomic<bool> waiting{false};
+  std::thread setter([&] {
+    while (!waiting.load()) std::this_thread::yield();
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));  // most often inside wait_for by now
+    flag = true;
+    pipeline.Wake();
+  });
+  const auto t0 = std::chrono::steady_clock::now();
+  waiting = true;
+  const auto state = pipeline.WaitNewer(0, std::chrono::minutes(1), &flag);
+  const auto waited = std::chrono::steady_clock::now() - t0;
+  setter.join();
+  EXPECT_EQ(state, nullptr);
+  EXPECT_LT(waited, std::chrono::seconds(30));
+  // A flag already set returns at once, without a wake-up.
+  EXPECT_EQ(pipeline.WaitNewer(0, std::chrono::minutes(1), &flag), nullptr);
 }
 
 }  // namespace
