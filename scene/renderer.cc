@@ -933,7 +933,8 @@ Renderer::MachineTexel Renderer::PlaceMachineTexel(int link, unsigned prim, floa
   const int U = RoundNonNegative((uv.x() - std::floor(uv.x())) * static_cast<float>(16 * img.cols));
   const int V = RoundNonNegative((1.0f - (uv.y() - std::floor(uv.y()))) * static_cast<float>(16 * img.rows));
   const TapPlace t = ClampedTap(U, V, img.cols, img.rows);
-  return {img.ptr<std::uint32_t>(t.y0) + t.x0, static_cast<int>(img.step / 4), t.fx, t.fy};
+  return {img.ptr<std::uint32_t>(t.y0) + t.x0, static_cast<std::int32_t>(img.step / 4), static_cast<std::uint16_t>(t.fx),
+          static_cast<std::uint16_t>(t.fy)};
 }
 
 Eigen::Vector3f Renderer::ShadeMachineTexel(int link, const MachineTexel& texel, const Eigen::Vector3f& n,

@@ -278,9 +278,12 @@ class Renderer {
   // The same in two steps, so that a tile can find all its texels (and have them fetched)
   // before it reads the first: where the hit samples its link's texture (p null: the link has
   // none), and the colour from there.
+  // 16 bytes, so that PlaceMachineTexel returns it in two registers: through memory, the
+  // caller's wide load of the narrower stores stalled on store forwarding.
   struct MachineTexel {
     const std::uint32_t* p = nullptr;  // top-left texel
-    int stride = 0, fx = 0, fy = 0;    // texels per row; 4-bit fractions
+    std::int32_t stride = 0;           // texels per row
+    std::uint16_t fx = 0, fy = 0;      // 4-bit fractions
   };
   MachineTexel PlaceMachineTexel(int link, unsigned prim, float u, float v, float footprint_m) const;
   // Its texel shaded for a surface of unit normal `n` (upper frame) seen along `d`.
