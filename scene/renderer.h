@@ -283,8 +283,9 @@ class Renderer {
   struct MachineTexel {
     const std::uint32_t* p = nullptr;  // top-left texel
     std::int32_t stride = 0;           // texels per row
-    std::uint16_t fx = 0, fy = 0;      // 4-bit fractions
+    std::uint16_t fx = 0, fy = 0;      // fractions in 1/16 (0 - 16)
   };
+  static_assert(sizeof(MachineTexel) == 16, "returned in two registers");
   MachineTexel PlaceMachineTexel(int link, unsigned prim, float u, float v, float footprint_m) const;
   // Its texel shaded for a surface of unit normal `n` (upper frame) seen along `d`.
   Eigen::Vector3f ShadeMachineTexel(int link, const MachineTexel& texel, const Eigen::Vector3f& n,

@@ -346,6 +346,11 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
     std::uint64_t rendered_state = 0;
     double render_ms = 0;  // this view's recent render and encode time (an average)
     auto last_frame = std::chrono::steady_clock::time_point{};
+    // A view taken from pending_ but not rendered goes back there, unless a newer one came.
+    auto requeue = [&] {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (!pending_) pending_ = view;
+    };
     while (true) {
       bool view_changed = false;
       {
@@ -371,11 +376,15 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
         }
       }
       const auto now = std::chrono::steady_clock::now();
-      if (view->max_fps > 0.0 && !view_changed) {
+      if (view->max_fps > 0.0) {
         const auto next = last_frame + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                                            std::chrono::duration<double>(1.0 / view->max_fps));
         if (now < next) {
-          std::this_thread::sleep_for(std::min<std::chrono::steady_clock::duration>(next - now, std::chrono::milliseconds(50)));
+          // The cap holds for a steering client too: its newest view waits in pending_.
+          if (view_changed) requeue();
+          std::unique_lock<std::mutex> lock(mu_);
+          cv_.wait_until(lock, std::min(next, now + std::chrono::milliseconds(50)),
+                         [&] { return finished_ || d_->stopping_; });
           continue;
         }
       }
@@ -388,17 +397,21 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
         if (state && d_->options_.frame_pacing) {
           const auto wait = FramePacingWait(outlook.next, now, render_ms);
           if (wait.count() > 0) {
-            if (auto newer = d_->pipeline_->WaitNewer(state->sequence, wait)) state = std::move(newer);
+            if (auto newer = d_->pipeline_->WaitNewer(state->sequence, wait, &wake_)) state = std::move(newer);
+            if (wake_) {  // a newer view, or the stream's end, came meanwhile
+              requeue();
+              continue;
+            }
           }
         }
       } else {
         state = d_->pipeline_->WaitNewer(rendered_state, std::chrono::milliseconds(50), &wake_);
+        if (wake_) continue;  // a new view goes first, with the newest state
       }
       if (!state) {
-        if (view_changed) {
-          std::lock_guard<std::mutex> lock(mu_);
-          if (!pending_) pending_ = view;  // render it once there is a state
-        }
+        if (view_changed) requeue();  // render it once there is a state
+        // None yet: wait for the first (or a newer view) instead of spinning.
+        d_->pipeline_->WaitNewer(0, std::chrono::milliseconds(50), &wake_);
         continue;
       }
       const std::uint64_t skipped = rendered_state != 0 && state->sequence > rendered_state + 1

@@ -294,8 +294,10 @@ void Pipeline::Process(const std::shared_ptr<const SensorSnapshot>& snap, std::u
     state->camera_capture_unix_us.push_back(image_capture_[c]);
     if (image_capture_[c] != 0) state->capture_unix_us = std::min(state->capture_unix_us, image_capture_[c]);
   }
+  std::shared_ptr<const PreparedState> previous;  // freed after the lock: it can hold much memory
   {
     std::lock_guard<std::mutex> lock(mu_);
+    previous = std::move(latest_);
     latest_ = std::move(state);
     busy_ = false;
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - busy_since_).count();

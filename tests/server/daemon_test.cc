@@ -283,6 +283,37 @@ TEST_F(DaemonTest, TwoViewersGetDifferentFramesThatMatchTheOfflineRenderer) {
   replayer_->Stop();
 }
 
+// max_fps is an upper bound on a viewer's frames, also for a client that changes its view
+// after every frame (each change is new work for the daemon). The frames' send times are the
+// daemon's own clock: whatever the machine's speed, two frames of a capped view are at least
+// 1 / max_fps apart, and without the cap a small view's frames come far faster.
+TEST_F(DaemonTest, MaxFpsCapsAViewerThatKeepsSteering) {
+  StartReplay();
+  auto stub = v1::OperatorView::NewStub(Connect(daemon_->address()));
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + 60s);  // a hang guard
+  auto stream = stub->StreamView(&context);
+  constexpr double kCap = 20.0;
+  v1::ViewRequest request = Preset(v1::VIEW_PRESET_REAR);
+  request.set_max_fps(kCap);
+  ASSERT_TRUE(stream->Write(request));
+  std::vector<std::int64_t> sent;
+  v1::Frame frame;
+  while (sent.size() < 12 && stream->Read(&frame)) {
+    sent.push_back(frame.sent_unix_us());
+    // Another view at once: rear and left in turn.
+    request.set_preset(sent.size() % 2 ? v1::VIEW_PRESET_LEFT : v1::VIEW_PRESET_REAR);
+    request.set_request_id(request.request_id() + 1);
+    if (!stream->Write(request)) break;
+  }
+  context.TryCancel();
+  stream->Finish();
+  ASSERT_EQ(sent.size(), 12u);
+  const std::int64_t min_gap_us = static_cast<std::int64_t>(1e6 / kCap) - 1000;  // 1 ms for the clocks
+  for (size_t k = 1; k < sent.size(); ++k) EXPECT_GE(sent[k] - sent[k - 1], min_gap_us) << "frames " << k << " and " << k + 1;
+  replayer_->Stop();
+}
+
 TEST_F(DaemonTest, HealthSaysServingAndReflectionListsTheServices) {
   auto channel = Connect(daemon_->address());
   grpc::GenericStub stub(channel);

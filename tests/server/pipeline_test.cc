@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <future>
 #include <mutex>
 #include <set>
 #include <thread>
@@ -92,7 +93,7 @@ TEST(FramePacingWait, WaitsOnlyForAStateDueWithinHalfARender) {
 }
 
 // A viewer with a view on screen waits in the pipeline for the next state; a new viewpoint
-// sets its flag and wakes it, and it must return then, not at the state or the timeout.
+// sets its flag and wakes it, and the wait must end then, not at the state or its timeout.
 TEST(PipelineWait, AnInterruptEndsTheWaitForTheNextState) {
   auto rig = scene::ReadRig(std::string(EXCAVIEW_ASSETS_DIR) + "/sim_rig/rig_512.yaml");
   ASSERT_TRUE(rig.ok()) << rig.status();
@@ -103,30 +104,33 @@ TEST(PipelineWait, AnInterruptEndsTheWaitForTheNextState) {
   SensorIngest ingest((*renderer)->rig(), (*renderer)->machine(), 1 << 20);
   Pipeline pipeline(**renderer, ingest);  // not started: no state ever comes
 
-  // Without a flag, or with one that stays clear, the wait runs to its timeout.
-  EXPECT_EQ(pipeline.WaitNewer(0, std::chrono::milliseconds(20)), nullptr);
+  // With the flag clear the wait runs to its timeout, and finds no state.
   std::atomic<bool> flag{false};
-  pipeline.Wake();  // a wake-up alone does not end it
+  EXPECT_EQ(pipeline.WaitNewer(0, std::chrono::milliseconds(20)), nullptr);
   EXPECT_EQ(pipeline.WaitNewer(0, std::chrono::milliseconds(20), &flag), nullptr);
 
-  // A flag set and woken from another thread ends a wait of a minute (the bound below only
-  // tells a wait that ended early from one that ran out).
-  std::atomic<bool> waiting{false};
-  std::thread setter([&] {
-    while (!waiting.load()) std::this_thread::yield();
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));  // most often inside wait_for by now
-    flag = true;
-    pipeline.Wake();
-  });
-  const auto t0 = std::chrono::steady_clock::now();
-  waiting = true;
-  const auto state = pipeline.WaitNewer(0, std::chrono::minutes(1), &flag);
-  const auto waited = std::chrono::steady_clock::now() - t0;
-  setter.join();
-  EXPECT_EQ(state, nullptr);
-  EXPECT_LT(waited, std::chrono::seconds(30));
-  // A flag already set returns at once, without a wake-up.
-  EXPECT_EQ(pipeline.WaitNewer(0, std::chrono::minutes(1), &flag), nullptr);
+  // Waits of an hour: only the interrupt can end them. The guard of a minute only keeps a
+  // broken interrupt from hanging the suite; Stop() then releases the waiter.
+  auto wait_in_thread = [&] {
+    return std::async(std::launch::async, [&] { return pipeline.WaitNewer(0, std::chrono::hours(1), &flag); });
+  };
+  // Set and woken while the wait is (most often) already inside wait_for.
+  auto woken = wait_in_thread();
+  std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  flag = true;
+  pipeline.Wake();
+  const bool woken_ended = woken.wait_for(std::chrono::minutes(1)) == std::future_status::ready;
+  // Already set when the wait begins.
+  auto preset = wait_in_thread();
+  const bool preset_ended = preset.wait_for(std::chrono::minutes(1)) == std::future_status::ready;
+  if (!woken_ended || !preset_ended) {
+    pipeline.Stop();
+    pipeline.Wake();  // under the lock: Stop's own notification may come before the wait
+  }
+  EXPECT_TRUE(woken_ended);
+  EXPECT_TRUE(preset_ended);
+  EXPECT_EQ(woken.get(), nullptr);
+  EXPECT_EQ(preset.get(), nullptr);
 }
 
 }  // namespace
