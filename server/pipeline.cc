@@ -106,7 +106,7 @@ void Pipeline::Start() {
 void Pipeline::Stop() {
   stop_ = true;
   ingest_.WakeAll();
-  published_.notify_all();
+  Wake();  // under the lock, as for an interrupt: a waiter cannot miss the flag
   if (thread_.joinable()) thread_.join();
 }
 

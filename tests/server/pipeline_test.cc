@@ -123,10 +123,7 @@ TEST(PipelineWait, AnInterruptEndsTheWaitForTheNextState) {
   // Already set when the wait begins.
   auto preset = wait_in_thread();
   const bool preset_ended = preset.wait_for(std::chrono::minutes(1)) == std::future_status::ready;
-  if (!woken_ended || !preset_ended) {
-    pipeline.Stop();
-    pipeline.Wake();  // under the lock: Stop's own notification may come before the wait
-  }
+  if (!woken_ended || !preset_ended) pipeline.Stop();
   EXPECT_TRUE(woken_ended);
   EXPECT_TRUE(preset_ended);
   EXPECT_EQ(woken.get(), nullptr);
