@@ -1125,6 +1125,22 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     int link = 0;
     Eigen::Vector3f p0, e1, e2, unit_normal;
   };
+  // What the machine's raster shows at the pixels of a tile (place_machine, below).
+  struct MachineHits {
+    bool has[16] = {};
+    bool inside[16] = {};
+    bool background = false;  // some pixel of the tile shows what is behind the machine
+    // Set where has[i]:
+    float t[16];
+    int link[16];
+    MachineTexel texel[16];
+    Eigen::Vector3f normal[16], dir[16];
+    void Reset() {
+      std::fill_n(has, 16, false);
+      std::fill_n(inside, 16, false);
+      background = false;
+    }
+  };
   // Per thread: one tile's packet, dome hits, texture places and the last machine triangle.
   struct Scratch {
     RTCIntersectContext context;
@@ -1132,7 +1148,78 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     DomeTile dome;
     TextureTile tex;
     MachineTriangle machine;
+    MachineHits hits;
   };
+  // The dome's solid, the wall's ball above the ground plane, is convex: from an eye inside
+  // it a ray meets the dome once ahead, where it leaves the solid, so a machine point inside
+  // is nearer than the dome. A solid machine's tile whose pixels all hit such points needs no
+  // dome under it. Margins of a centimetre keep rounding out of the argument (the crawler's
+  // soles on the ground fail it and take the dome as before). (Shading a smooth block of the
+  // dome under the machine's edge and drawing the machine over it was slower: the texture
+  // tiles behind the machine are then blended too.)
+  constexpr float kSolidMarginM = 0.01f;
+  auto inside_dome_solid = [this](const Eigen::Vector3f& p) {
+    const float r = texture_->wall_radius() - kSolidMarginM, dz = p.z() - texture_->wall_centre_z();
+    return p.z() > kSolidMarginM && p.x() * p.x() + p.y() * p.y() + dz * dz < r * r;
+  };
+  const bool machine_tiles_skip_dome = machine_tiles_skip_dome_ && texture != nullptr && machine_raster != nullptr &&
+                                       options.arm == ArmStyle::kSolid && rays.pinhole && inside_dome_solid(rays.trans);
+
+  // The machine's raster at tile (x0, y0): where a pixel's ray meets the triangle the raster
+  // named there nearer than tfar[i], what the hit shows, its texel placed and fetched (the
+  // texels of all 16 first: a view of the whole machine reads its texture all over, and the
+  // misses then overlap instead of stalling one pixel after the other), and whether the hit
+  // lies inside the dome's solid.
+  auto place_machine = [&](int x0, int y0, const float tfar[16], MachineTriangle& m, MachineHits* h) {
+    for (int i = 0; i < 16; ++i) {
+      const int x = x0 + i % kTile, y = y0 + i / kTile;
+      if (x >= view.width || y >= view.height) continue;
+      const std::uint32_t tri = machine_raster->TriangleAt(x, y);
+      if (tri == DomeRaster::kNoTriangle) {
+        h->background = true;
+        continue;
+      }
+      if (tri != m.tri) {
+        m.tri = tri;
+        m.link = static_cast<int>(std::upper_bound(machine_first_triangle_.begin(), machine_first_triangle_.end(), tri) -
+                                  machine_first_triangle_.begin()) - 1;
+        const std::uint32_t* corner = &machine_indices_[3 * static_cast<size_t>(tri)];
+        m.p0 = frame.machine_positions[corner[0]];
+        m.e1 = frame.machine_positions[corner[1]] - m.p0;
+        m.e2 = frame.machine_positions[corner[2]] - m.p0;
+        m.unit_normal = m.e1.cross(m.e2).normalized();
+      }
+      Eigen::Vector3f o, d;
+      rays.Ray(x, y, &o, &d);
+      float t, bu, bv;
+      if (!HitEdges(m.p0, m.e1, m.e2, o, d, &t, &bu, &bv) || !(t < tfar[i])) {
+        h->background = true;
+        continue;
+      }
+      h->t[i] = t;
+      h->inside[i] = machine_tiles_skip_dome && inside_dome_solid(o + t * d);
+      h->normal[i] = m.unit_normal;
+      h->dir[i] = d;
+      h->link[i] = m.link;
+      h->texel[i] = PlaceMachineTexel(m.link, tri - machine_first_triangle_[m.link], bu, bv, rays.Footprint(t));
+      if (h->texel[i].p != nullptr) {
+        __builtin_prefetch(h->texel[i].p);
+        __builtin_prefetch(h->texel[i].p + h->texel[i].stride);
+      }
+      h->has[i] = true;
+    }
+  };
+  // tfar[i]: the depth mesh's distance at pixel i of tile (x0, y0), infinite where it is not.
+  auto depth_limit = [&](int x0, int y0, float tfar[16]) {
+    for (int i = 0; i < 16; ++i) {
+      tfar[i] = std::numeric_limits<float>::infinity();
+      const int x = x0 + i % kTile, y = y0 + i / kTile;
+      if (depth && x < view.width && y < view.height) {
+        tfar[i] = std::min(tfar[i], depth->distance(static_cast<size_t>(y) * view.width + x));
+      }
+    }
+  };
+
   // One 4 x 4 tile with its top-left pixel at (x0, y0).
   auto shade_tile = [&](int x0, int y0, Scratch& scratch) {
     RTCIntersectContext& context = scratch.context;
@@ -1148,9 +1235,21 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     } else {
       machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
     }
-    if (texture != nullptr) {
+    // With the machine at every pixel the dome may not be needed: it waits until a pixel
+    // turns out to need it (machine_tiles_skip_dome).
+    bool dome_pending = machine_tile && machine_tiles_skip_dome;
+    for (int i = 0; i < 16 && dome_pending; ++i) {
+      const int x = x0 + i % kTile, y = y0 + i / kTile;
+      dome_pending = x < view.width && y < view.height && machine_raster->TriangleAt(x, y) != DomeRaster::kNoTriangle;
+    }
+    auto texture_dome = [&] {
       TextureDomeTile(rays, x0, y0, machine_tile || !smooth_texture_blocks_, &tex);
       std::copy(tex.t, tex.t + 16, dome.t);
+    };
+    if (dome_pending) {
+      // below, if at all
+    } else if (texture != nullptr) {
+      texture_dome();
     } else if (raster != nullptr) {
       RasterDomeTile(*raster, rays, x0, y0, &dome);
     } else {
@@ -1211,53 +1310,31 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     if (machine_tile) {
       // Only machine hits in front of the dome and the depth mesh count.
       float tfar[16];
-      for (int i = 0; i < 16; ++i) {
-        tfar[i] = dome.t[i];
-        const int x = x0 + i % kTile, y = y0 + i / kTile;
-        if (depth && x < view.width && y < view.height) {
-          tfar[i] = std::min(tfar[i], depth->distance(static_cast<size_t>(y) * view.width + x));
-        }
+      depth_limit(x0, y0, tfar);
+      if (!dome_pending) {
+        for (int i = 0; i < 16; ++i) tfar[i] = std::min(tfar[i], dome.t[i]);
       }
       if (machine_raster != nullptr) {
         // The raster named the nearest machine triangle at the pixel's centre; the pixel's
-        // ray on that triangle gives what a traced ray would have hit. The texels of all 16
-        // are placed and fetched first: a view of the whole machine reads its texture all
-        // over, and the misses then overlap instead of stalling one pixel after the other.
-        int machine_link[16];
-        MachineTexel texel[16];
-        Eigen::Vector3f normal[16], dir[16];
-        MachineTriangle& m = scratch.machine;
-        for (int i = 0; i < 16; ++i) {
-          const int x = x0 + i % kTile, y = y0 + i / kTile;
-          if (x >= view.width || y >= view.height) continue;
-          const std::uint32_t tri = machine_raster->TriangleAt(x, y);
-          if (tri == DomeRaster::kNoTriangle) continue;
-          if (tri != m.tri) {
-            m.tri = tri;
-            m.link = static_cast<int>(std::upper_bound(machine_first_triangle_.begin(), machine_first_triangle_.end(), tri) -
-                                      machine_first_triangle_.begin()) - 1;
-            const std::uint32_t* corner = &machine_indices_[3 * static_cast<size_t>(tri)];
-            m.p0 = frame.machine_positions[corner[0]];
-            m.e1 = frame.machine_positions[corner[1]] - m.p0;
-            m.e2 = frame.machine_positions[corner[2]] - m.p0;
-            m.unit_normal = m.e1.cross(m.e2).normalized();
+        // ray on that triangle gives what a traced ray would have hit.
+        MachineHits& h = scratch.hits;
+        h.Reset();
+        place_machine(x0, y0, tfar, scratch.machine, &h);
+        if (dome_pending) {
+          // The dome after all, for a pixel that shows the background or a hit outside the
+          // dome's solid, which the dome may hide.
+          bool need_dome = h.background;
+          for (int i = 0; i < 16; ++i) need_dome |= h.has[i] && !h.inside[i];
+          if (need_dome) {
+            texture_dome();
+            for (int i = 0; i < 16; ++i) {
+              if (h.has[i] && !h.inside[i] && !(h.t[i] < dome.t[i])) h.has[i] = false;
+            }
           }
-          Eigen::Vector3f o, d;
-          rays.Ray(x, y, &o, &d);
-          float t, bu, bv;
-          if (!HitEdges(m.p0, m.e1, m.e2, o, d, &t, &bu, &bv) || !(t < tfar[i])) continue;
-          normal[i] = m.unit_normal;
-          dir[i] = d;
-          machine_link[i] = m.link;
-          texel[i] = PlaceMachineTexel(m.link, tri - machine_first_triangle_[m.link], bu, bv, rays.Footprint(t));
-          if (texel[i].p != nullptr) {
-            __builtin_prefetch(texel[i].p);
-            __builtin_prefetch(texel[i].p + texel[i].stride);
-          }
-          has_machine[i] = true;
         }
         for (int i = 0; i < 16; ++i) {
-          if (has_machine[i]) machine[i] = ShadeMachineTexel(machine_link[i], texel[i], normal[i], dir[i]);
+          has_machine[i] = h.has[i];
+          if (h.has[i]) machine[i] = ShadeMachineTexel(h.link[i], h.texel[i], h.normal[i], h.dir[i]);
         }
       } else {
         packet.Fill(rays, x0, y0, tfar);

@@ -205,6 +205,10 @@ class Renderer {
   // from outside (DomeRaster::FaceRanges); off, both faces of all: the reference (tests).
   // Set before rendering, not during.
   void set_machine_front_faces_only(bool on) { machine_front_faces_only_ = on; }
+  // Through the texture, a solid machine's tile skips the dome when every pixel's machine
+  // point is inside the dome's solid with the eye (the dome is then behind it); off, the dome
+  // is evaluated under every machine tile: the reference (tests). Set before rendering.
+  void set_machine_tiles_skip_dome(bool on) { machine_tiles_skip_dome_ = on; }
 
  private:
   Renderer() = default;
@@ -332,6 +336,7 @@ class Renderer {
   std::vector<std::uint32_t> machine_first_vertex_, machine_first_triangle_;
   bool smooth_texture_blocks_ = true;
   bool machine_front_faces_only_ = true;
+  bool machine_tiles_skip_dome_ = true;
 };
 
 // Seed 000 Eq. 6: weight of the camera with the smaller incidence angle, given the difference

@@ -325,6 +325,38 @@ TEST_F(FidelityTest, MachineFrontFacesAloneRenderWhatBothFacesRender) {
   }
 }
 
+TEST_F(FidelityTest, MachineTilesWithoutTheDomeRenderWhatTheyRenderWithIt) {
+  // A solid machine's tile skips the dome when every hit lies inside the dome's solid with
+  // the eye, which makes the dome farther than the hit. Where a hit is outside (the crawler's
+  // soles on the ground, the bucket below it in the pit, a link past the wall) the dome is
+  // evaluated as before, so the picture must not change by a single value. Making every hit
+  // count as inside (a change tried only to see this test fail) changes 6 - 339 values in four
+  // of the five views at t = 4 s, where the bucket digs below the ground.
+  auto textured = MakeTexturedRenderer();
+  ASSERT_NE(textured, nullptr);
+  for (double t : {1.0, 4.0, 7.5}) {
+    auto frame = PrepareAt(*sim_, *textured, t);
+    ASSERT_TRUE(frame.ok()) << frame.status();
+    for (const char* preset : {"rear", "left", "right", "front-high", "operator"}) {
+      auto view = scene::ViewPreset(preset, 400, 240, 0.05);
+      ASSERT_TRUE(view.ok());
+      scene::RenderOptions options;
+      options.dome = scene::DomeSampling::kTexture;
+      cv::Mat skipped, evaluated, hidden, diff;
+      textured->Render(**frame, *view, options, &skipped);
+      textured->set_machine_tiles_skip_dome(false);
+      textured->Render(**frame, *view, options, &evaluated);
+      textured->set_machine_tiles_skip_dome(true);
+      options.arm = scene::ArmStyle::kHidden;
+      textured->Render(**frame, *view, options, &hidden);
+      cv::absdiff(evaluated, hidden, diff);
+      EXPECT_GT(cv::countNonZero(diff.reshape(1)), 1000) << preset << " t=" << t;  // the machine is in the view
+      cv::absdiff(skipped, evaluated, diff);
+      EXPECT_EQ(cv::countNonZero(diff.reshape(1)), 0) << preset << " t=" << t;
+    }
+  }
+}
+
 TEST_F(FidelityTest, DomeTextureRendersWhatTheCamerasRender) {
   auto textured = MakeTexturedRenderer();
   ASSERT_NE(textured, nullptr);
