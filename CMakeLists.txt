@@ -55,7 +55,8 @@ endif()
 if(NOT excaview_arch STREQUAL "default")
   string(APPEND CMAKE_CXX_FLAGS " -march=${excaview_arch}")
 endif()
-set(EXCAVIEW_TARGET_LEVEL "${excaview_arch}")
+# Cached as well, so that scripts (scripts/test) can read the level a build folder has.
+set(EXCAVIEW_TARGET_LEVEL "${excaview_arch}" CACHE INTERNAL "x86-64 level this build folder compiles for")
 message(STATUS "excaview: building for ${excaview_arch} (EXCAVIEW_ARCH=${EXCAVIEW_ARCH})")
 
 # Warnings live on an interface target so that third-party headers stay quiet.

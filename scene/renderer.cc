@@ -1169,8 +1169,9 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
   // named there nearer than tfar[i], what the hit shows, its texel placed and fetched (the
   // texels of all 16 first: a view of the whole machine reads its texture all over, and the
   // misses then overlap instead of stalling one pixel after the other), and whether the hit
-  // lies inside the dome's solid.
-  auto place_machine = [&](int x0, int y0, const float tfar[16], MachineTriangle& m, MachineHits* h) {
+  // lies inside the dome's solid (when `test_inside`).
+  auto place_machine = [&](int x0, int y0, const float tfar[16], bool test_inside, MachineTriangle& m,
+                           MachineHits* h) {
     for (int i = 0; i < 16; ++i) {
       const int x = x0 + i % kTile, y = y0 + i / kTile;
       if (x >= view.width || y >= view.height) continue;
@@ -1197,7 +1198,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
         continue;
       }
       h->t[i] = t;
-      h->inside[i] = machine_tiles_skip_dome && inside_dome_solid(o + t * d);
+      h->inside[i] = test_inside && inside_dome_solid(o + t * d);
       h->normal[i] = m.unit_normal;
       h->dir[i] = d;
       h->link[i] = m.link;
@@ -1227,20 +1228,19 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     DomeTile& dome = scratch.dome;
     TextureTile& tex = scratch.tex;
     bool machine_tile = false;
-    if (machine_raster != nullptr) {
-      for (int i = 0; i < 16 && !machine_tile; ++i) {
-        const int x = x0 + i % kTile, y = y0 + i / kTile;
-        machine_tile = x < view.width && y < view.height && machine_raster->TriangleAt(x, y) != DomeRaster::kNoTriangle;
-      }
-    } else {
-      machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
-    }
     // With the machine at every pixel the dome may not be needed: it waits until a pixel
     // turns out to need it (machine_tiles_skip_dome).
-    bool dome_pending = machine_tile && machine_tiles_skip_dome;
-    for (int i = 0; i < 16 && dome_pending; ++i) {
-      const int x = x0 + i % kTile, y = y0 + i / kTile;
-      dome_pending = x < view.width && y < view.height && machine_raster->TriangleAt(x, y) != DomeRaster::kNoTriangle;
+    bool dome_pending = false;
+    if (machine_raster != nullptr) {
+      int covered = 0;
+      for (int i = 0; i < 16; ++i) {
+        const int x = x0 + i % kTile, y = y0 + i / kTile;
+        covered += x < view.width && y < view.height && machine_raster->TriangleAt(x, y) != DomeRaster::kNoTriangle;
+      }
+      machine_tile = covered > 0;
+      dome_pending = machine_tiles_skip_dome && covered == 16;
+    } else {
+      machine_tile = draw_machine && machine_can_cover(x0, y0, x0 + kTile - 1, y0 + kTile - 1);
     }
     auto texture_dome = [&] {
       TextureDomeTile(rays, x0, y0, machine_tile || !smooth_texture_blocks_, &tex);
@@ -1319,7 +1319,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
         // ray on that triangle gives what a traced ray would have hit.
         MachineHits& h = scratch.hits;
         h.Reset();
-        place_machine(x0, y0, tfar, scratch.machine, &h);
+        place_machine(x0, y0, tfar, dome_pending, scratch.machine, &h);
         if (dome_pending) {
           // The dome after all, for a pixel that shows the background or a hit outside the
           // dome's solid, which the dome may hide.

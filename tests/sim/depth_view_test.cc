@@ -261,6 +261,38 @@ TEST_F(DepthViewTest, SmoothBlocksUnderTheMeshRenderWhatTheTilesRender) {
   }
 }
 
+TEST_F(DepthViewTest, MachineTilesWithoutTheDomeKeepTheMeshInFront) {
+  // A solid machine's tile that skips the dome still holds its hits to the depth mesh: where
+  // the mesh is nearer (the pit's rim before the tracks, seen from beside the pit), the pixel
+  // shows the mesh over the dome, which the tile then evaluates after all. The picture must
+  // be the one the tiles draw with the dome evaluated everywhere (with the mesh left out of
+  // the skipping tiles' test, 42 and 129 values differ).
+  auto textured = MakeTexturedRenderer();
+  ASSERT_NE(textured, nullptr);
+  const Frame f = MakeFrame(DiggingCycle::At(4.0), DepthNoiseModel{}, false, scene::DepthBvhUpdate::kNone, textured.get());
+  ASSERT_TRUE(f.state && f.depth);
+  auto front_high = scene::ViewPreset("front-high", 480, 272, 0.05);
+  ASSERT_TRUE(front_high.ok());
+  for (const auto& [name, view] : {std::pair{"side", SideView()}, std::pair{"front-high", *front_high}}) {
+    SCOPED_TRACE(name);
+    scene::RenderOptions options;
+    options.dome = scene::DomeSampling::kTexture;
+    options.depth.layers = scene::kDefaultDepthLayers;
+    cv::Mat skipped, evaluated, no_mesh, diff;
+    scene::ViewCache cache_skipped, cache_evaluated, cache_no_mesh;
+    textured->Render(*f.state, view, options, &skipped, &cache_skipped);
+    textured->set_machine_tiles_skip_dome(false);
+    textured->Render(*f.state, view, options, &evaluated, &cache_evaluated);
+    textured->set_machine_tiles_skip_dome(true);
+    options.depth.layers = 0;
+    textured->Render(*f.state, view, options, &no_mesh, &cache_no_mesh);
+    cv::absdiff(skipped, no_mesh, diff);
+    EXPECT_GT(cv::countNonZero(diff.reshape(1)), 1000);  // the mesh is in the view
+    cv::absdiff(skipped, evaluated, diff);
+    EXPECT_EQ(cv::countNonZero(diff.reshape(1)), 0);
+  }
+}
+
 // Seed 000 §4.3: the cloth's corners in the dome image and in the RGB-D data.
 TEST_F(DepthViewTest, ClothCornersInTheDomeAndTheDepthDataAgree) {
   // The arm drawn in, swung towards the cloth: the sensor sees all 35 inner corners from 5 m.

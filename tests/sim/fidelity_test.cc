@@ -287,6 +287,26 @@ TEST_F(FidelityTest, SmoothTextureBlocksRenderWhatTheTilesRender) {
   }
 }
 
+// A view through the dome texture with one of the renderer's reference switches on (its
+// default) and off, and with the arm hidden (what differs from it is the machine).
+struct SwitchedRenders {
+  cv::Mat on, off, hidden;
+};
+SwitchedRenders RenderSwitched(scene::Renderer& renderer, const scene::FrameState& frame, const scene::VirtualCamera& view,
+                               void (scene::Renderer::*set)(bool), scene::ArmStyle arm = scene::ArmStyle::kSolid) {
+  scene::RenderOptions options;
+  options.dome = scene::DomeSampling::kTexture;
+  options.arm = arm;
+  SwitchedRenders out;
+  renderer.Render(frame, view, options, &out.on);
+  (renderer.*set)(false);
+  renderer.Render(frame, view, options, &out.off);
+  (renderer.*set)(true);
+  options.arm = scene::ArmStyle::kHidden;
+  renderer.Render(frame, view, options, &out.hidden);
+  return out;
+}
+
 TEST_F(FidelityTest, MachineFrontFacesAloneRenderWhatBothFacesRender) {
   // Through the texture the machine's raster drops the back faces of links seen from outside
   // their boxes. The links are closed meshes wound outwards, so the pictures must agree but
@@ -300,15 +320,8 @@ TEST_F(FidelityTest, MachineFrontFacesAloneRenderWhatBothFacesRender) {
     for (const char* preset : {"rear", "left", "right", "front-high", "birdseye", "operator"}) {
       auto view = scene::ViewPreset(preset, 400, 240, 0.05);
       ASSERT_TRUE(view.ok());
-      scene::RenderOptions options;
-      options.dome = scene::DomeSampling::kTexture;
-      cv::Mat front, both, hidden;
-      textured->Render(**frame, *view, options, &front);
-      textured->set_machine_front_faces_only(false);
-      textured->Render(**frame, *view, options, &both);
-      textured->set_machine_front_faces_only(true);
-      options.arm = scene::ArmStyle::kHidden;
-      textured->Render(**frame, *view, options, &hidden);
+      const SwitchedRenders r = RenderSwitched(*textured, **frame, *view, &scene::Renderer::set_machine_front_faces_only);
+      const cv::Mat &front = r.on, &both = r.off, &hidden = r.hidden;
       auto differing = [](const cv::Mat& a, const cv::Mat& b) {
         cv::Mat diff, worst;
         cv::absdiff(a, b, diff);
@@ -327,33 +340,42 @@ TEST_F(FidelityTest, MachineFrontFacesAloneRenderWhatBothFacesRender) {
 
 TEST_F(FidelityTest, MachineTilesWithoutTheDomeRenderWhatTheyRenderWithIt) {
   // A solid machine's tile skips the dome when every hit lies inside the dome's solid with
-  // the eye, which makes the dome farther than the hit. Where a hit is outside (the crawler's
-  // soles on the ground, the bucket below it in the pit, a link past the wall) the dome is
-  // evaluated as before, so the picture must not change by a single value. Making every hit
-  // count as inside (a change tried only to see this test fail) changes 6 - 339 values in four
-  // of the five views at t = 4 s, where the bucket digs below the ground.
+  // the eye, which makes the dome farther than the hit. Where a hit is outside (the bucket
+  // below the ground in the pit, a link past the wall) the dome is evaluated as before, so the
+  // picture must not change by a single value. Counting every hit as inside (a change made to
+  // see this test fail) changes 6 - 339 values in four of the five presets at t = 4 s, where
+  // the bucket digs below the ground. A ghosted arm needs the dome behind it, and from an eye
+  // outside the dome the wall is in front of the machine: neither may skip it (skipping it
+  // anyway changes 11 602 - 283 237 values a view, and 2 784 - 3 408 from outside).
   auto textured = MakeTexturedRenderer();
   ASSERT_NE(textured, nullptr);
+  scene::VirtualCamera outside;  // 30 m out, outside the wall's ball, looking at the machine
+  outside.projection = scene::Projection::kPinhole;
+  outside.frame = scene::ViewFrame::kBase;
+  outside.width = 400;
+  outside.height = 240;
+  outside.horizontal_fov_deg = 60.0;
+  outside.parent_from_view = scene::OpticalFromBodyPose({30.0, 0.0, 8.0}, {0.0, std::atan2(7.0, 30.0), M_PI});
   for (double t : {1.0, 4.0, 7.5}) {
     auto frame = PrepareAt(*sim_, *textured, t);
     ASSERT_TRUE(frame.ok()) << frame.status();
     for (const char* preset : {"rear", "left", "right", "front-high", "operator"}) {
       auto view = scene::ViewPreset(preset, 400, 240, 0.05);
       ASSERT_TRUE(view.ok());
-      scene::RenderOptions options;
-      options.dome = scene::DomeSampling::kTexture;
-      cv::Mat skipped, evaluated, hidden, diff;
-      textured->Render(**frame, *view, options, &skipped);
-      textured->set_machine_tiles_skip_dome(false);
-      textured->Render(**frame, *view, options, &evaluated);
-      textured->set_machine_tiles_skip_dome(true);
-      options.arm = scene::ArmStyle::kHidden;
-      textured->Render(**frame, *view, options, &hidden);
-      cv::absdiff(evaluated, hidden, diff);
-      EXPECT_GT(cv::countNonZero(diff.reshape(1)), 1000) << preset << " t=" << t;  // the machine is in the view
-      cv::absdiff(skipped, evaluated, diff);
-      EXPECT_EQ(cv::countNonZero(diff.reshape(1)), 0) << preset << " t=" << t;
+      for (const scene::ArmStyle arm : {scene::ArmStyle::kSolid, scene::ArmStyle::kGhost}) {
+        const SwitchedRenders r =
+            RenderSwitched(*textured, **frame, *view, &scene::Renderer::set_machine_tiles_skip_dome, arm);
+        cv::Mat diff;
+        cv::absdiff(r.off, r.hidden, diff);
+        EXPECT_GT(cv::countNonZero(diff.reshape(1)), 1000) << preset << " t=" << t;  // the machine is in the view
+        cv::absdiff(r.on, r.off, diff);
+        EXPECT_EQ(cv::countNonZero(diff.reshape(1)), 0) << preset << " t=" << t;
+      }
     }
+    const SwitchedRenders r = RenderSwitched(*textured, **frame, outside, &scene::Renderer::set_machine_tiles_skip_dome);
+    cv::Mat diff;
+    cv::absdiff(r.on, r.off, diff);
+    EXPECT_EQ(cv::countNonZero(diff.reshape(1)), 0) << "outside t=" << t;
   }
 }
 
