@@ -71,6 +71,26 @@ class DepthViewTest : public SimWorldTest<1024> {
     return view;
   }
 
+  // The renderer through the dome texture, a frame at t = 4 s with its depth mesh (no BVH:
+  // drawn by the raster, as in the daemon) and the two views that see much of the mesh: from
+  // beside the pit and the front-high preset. Empty (no frame state) on failure.
+  struct MeshViews {
+    std::unique_ptr<scene::Renderer> textured;
+    Frame f;
+    std::vector<std::pair<std::string, scene::VirtualCamera>> views;
+  };
+  static MeshViews MakeMeshViews() {
+    MeshViews m;
+    m.textured = MakeTexturedRenderer();
+    if (!m.textured) return m;
+    m.f = MakeFrame(DiggingCycle::At(4.0), DepthNoiseModel{}, false, scene::DepthBvhUpdate::kNone, m.textured.get());
+    auto front_high = scene::ViewPreset("front-high", 480, 272, 0.05);
+    EXPECT_TRUE(front_high.ok());
+    if (!front_high.ok()) m.f.state = nullptr;
+    m.views = {{"side", SideView()}, {"front-high", front_high.ok() ? *front_high : SideView()}};
+    return m;
+  }
+
   static Eigen::Isometry3d UpperFromView(const Frame& f, const scene::VirtualCamera& view) {
     return scene::Renderer::UpperFromView(*f.state, view);
   }
@@ -221,15 +241,13 @@ TEST_F(DepthViewTest, AMeshWithoutABvhIsDrawnByTheRaster) {
 // closely as blocks without the mesh do (FidelityTest.SmoothTextureBlocksRenderWhatTheTilesRender):
 // a mesh left out, drawn twice or shifted by a pixel would differ all over its part of the view.
 TEST_F(DepthViewTest, SmoothBlocksUnderTheMeshRenderWhatTheTilesRender) {
-  auto textured = MakeTexturedRenderer();
-  ASSERT_NE(textured, nullptr);
-  const Frame f = MakeFrame(DiggingCycle::At(4.0), DepthNoiseModel{}, false, scene::DepthBvhUpdate::kNone, textured.get());
-  ASSERT_TRUE(f.state && f.depth);
-  auto front_high = scene::ViewPreset("front-high", 480, 272, 0.05);
-  ASSERT_TRUE(front_high.ok());
-  for (const auto& [name, view] : {std::pair{"side", SideView()}, std::pair{"front-high", *front_high}}) {
+  const MeshViews m = MakeMeshViews();
+  ASSERT_TRUE(m.textured && m.f.state && m.f.depth);
+  scene::Renderer* textured = m.textured.get();
+  const Frame& f = m.f;
+  for (const auto& [name, view] : m.views) {
     for (const scene::ArmStyle arm : {scene::ArmStyle::kSolid, scene::ArmStyle::kHidden}) {
-      SCOPED_TRACE(std::string(name) + (arm == scene::ArmStyle::kSolid ? " solid" : " hidden"));
+      SCOPED_TRACE(name + (arm == scene::ArmStyle::kSolid ? " solid" : " hidden"));
       scene::RenderOptions options;
       options.dome = scene::DomeSampling::kTexture;
       options.arm = arm;
@@ -253,7 +271,7 @@ TEST_F(DepthViewTest, SmoothBlocksUnderTheMeshRenderWhatTheTilesRender) {
       cv::transform(mesh_diff, mesh_diff, cv::Matx13f(1, 1, 1));
       const double mesh_share = static_cast<double>(cv::countNonZero(mesh_diff > 24)) / static_cast<double>(mesh_diff.total());
       std::printf("%s: blocks vs tiles mean difference %.3f levels, %.4f %% over 2; the mesh changes %.1f %% of the view\n",
-                  name, mean, 100 * over_two, 100 * mesh_share);
+                  name.c_str(), mean, 100 * over_two, 100 * mesh_share);
       EXPECT_GT(mesh_share, 0.02);  // 3.4 - 9.8 % measured
       EXPECT_LT(mean, 0.05);
       EXPECT_LT(over_two, 0.003);
@@ -267,13 +285,11 @@ TEST_F(DepthViewTest, MachineTilesWithoutTheDomeKeepTheMeshInFront) {
   // shows the mesh over the dome, which the tile then evaluates after all. The picture must
   // be the one the tiles draw with the dome evaluated everywhere (with the mesh left out of
   // the skipping tiles' test, 42 and 129 values differ).
-  auto textured = MakeTexturedRenderer();
-  ASSERT_NE(textured, nullptr);
-  const Frame f = MakeFrame(DiggingCycle::At(4.0), DepthNoiseModel{}, false, scene::DepthBvhUpdate::kNone, textured.get());
-  ASSERT_TRUE(f.state && f.depth);
-  auto front_high = scene::ViewPreset("front-high", 480, 272, 0.05);
-  ASSERT_TRUE(front_high.ok());
-  for (const auto& [name, view] : {std::pair{"side", SideView()}, std::pair{"front-high", *front_high}}) {
+  const MeshViews m = MakeMeshViews();
+  ASSERT_TRUE(m.textured && m.f.state && m.f.depth);
+  scene::Renderer* textured = m.textured.get();
+  const Frame& f = m.f;
+  for (const auto& [name, view] : m.views) {
     SCOPED_TRACE(name);
     scene::RenderOptions options;
     options.dome = scene::DomeSampling::kTexture;
