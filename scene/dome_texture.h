@@ -82,7 +82,9 @@ class DomeTextureLayout {
     int size = 0;   // texels per side (square)
     int tiles = 0;  // tiles per side
     int uv_shift = 4;  // fractional bits of the records' camera pixels
-    std::vector<DomeSampleRecord> records;  // size * size, row-major
+    // tiles * tiles tiles of kTileSize records, row-major in each: its texels and its border
+    // (the next tile's first column and row, clamped at the edge), as its texels are laid out.
+    std::vector<DomeSampleRecord> records;
   };
 
   // Checks the options against the dome (positive sizes, a texture of sane size) and lays out

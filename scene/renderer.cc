@@ -1773,7 +1773,16 @@ void Renderer::BuildTextureRecords() {
     for (int level = 0; level < DomeTextureLayout::kLevels; ++level) {
       DomeTextureLayout::Grid& grid = texture_->mutable_grid(part, level);
       grid.uv_shift = uv_shift;
-      grid.records.assign(static_cast<size_t>(grid.size) * grid.size, DomeSampleRecord{});
+      // Tile by tile, each with its border row and column, in the order FillTextureTile reads
+      // them: one tile's records are one run of memory. Each texel's record is written where
+      // its tile holds it; the borders (and what lies past the grid's edge in the last tiles)
+      // are copied from there after.
+      constexpr int kT = DomeTextureLayout::kTileTexels, kS = DomeTextureLayout::kTileStride;
+      auto home = [&grid](int tx, int ty) {
+        const int tile = (ty >> DomeTextureLayout::kTileShift) * grid.tiles + (tx >> DomeTextureLayout::kTileShift);
+        return static_cast<size_t>(tile) * DomeTextureLayout::kTileSize + static_cast<size_t>((ty & (kT - 1)) * kS + (tx & (kT - 1)));
+      };
+      grid.records.assign(static_cast<size_t>(grid.tiles) * grid.tiles * DomeTextureLayout::kTileSize, DomeSampleRecord{});
       const double texel = static_cast<double>(1 << level);  // level-0 texels per texel
       const int blocks = (grid.size + kTile - 1) / kTile;
       // 4 x 4 texels at a time, as a view's tile: one packet of rays finds their dome triangles,
@@ -1829,8 +1838,22 @@ void Renderer::BuildTextureRecords() {
             for (int i = 0; i < 16; ++i) {
               const int tx = bx * kTile + i % kTile, ty = by * kTile + i / kTile;
               if (!dome.has_point[i] || tx >= grid.size || ty >= grid.size) continue;
-              WriteRecord(dome, i, uv_scale, &grid.records[static_cast<size_t>(ty) * grid.size + tx]);
+              WriteRecord(dome, i, uv_scale, &grid.records[home(tx, ty)]);
             }
+          }
+        }
+      });
+      // A tile's border is its right and lower neighbours' first column and row. Past the
+      // grid's edge (the last tiles' border, and their texels beyond it) the edge texel's
+      // record stands in, so the texture's last texels repeat as a clamped image's do.
+      tbb::parallel_for(0, grid.tiles * grid.tiles, [&](int tile) {
+        const int x0 = (tile % grid.tiles) * kT, y0 = (tile / grid.tiles) * kT;
+        DomeSampleRecord* out = grid.records.data() + static_cast<size_t>(tile) * DomeTextureLayout::kTileSize;
+        for (int ly = 0; ly < kS; ++ly) {
+          for (int lx = 0; lx < kS; ++lx) {
+            const int tx = x0 + lx, ty = y0 + ly;
+            if (lx < kT && ly < kT && tx < grid.size && ty < grid.size) continue;  // its own
+            out[ly * kS + lx] = grid.records[home(std::min(tx, grid.size - 1), std::min(ty, grid.size - 1))];
           }
         }
       });
@@ -1843,17 +1866,15 @@ void Renderer::FillTextureTile(const FrameState& frame, RenderMode mode, DomePar
   const DomeTextureLayout::Grid& grid = texture_->grid(part, level);
   const CameraMask* tri_mask = AllowedCameras(frame, mode);
   const int to16 = 4 - grid.uv_shift;
-  const int x0 = (tile % grid.tiles) * DomeTextureLayout::kTileTexels;
-  const int y0 = (tile / grid.tiles) * DomeTextureLayout::kTileTexels;
+  const DomeSampleRecord* records = grid.records.data() + static_cast<size_t>(tile) * DomeTextureLayout::kTileSize;
   for (int ly = 0; ly < DomeTextureLayout::kTileStride; ++ly) {
-    const int gy = std::min(y0 + ly, grid.size - 1);
-    const DomeSampleRecord* row = grid.records.data() + static_cast<size_t>(gy) * grid.size;
+    const DomeSampleRecord* row = records + ly * DomeTextureLayout::kTileStride;
     std::uint32_t* out = texels + ly * DomeTextureLayout::kTileStride;
     // The row's camera pixels first, fetched, then the blends: a texel row crosses camera
     // rows, and their misses then overlap instead of stalling one texel after the other.
     BlendTaps taps[DomeTextureLayout::kTileStride];
     for (int lx = 0; lx < DomeTextureLayout::kTileStride; ++lx) {
-      taps[lx] = RecordTaps(frame.planes, tri_mask, row[std::min(x0 + lx, grid.size - 1)], to16,
+      taps[lx] = RecordTaps(frame.planes, tri_mask, row[lx], to16,
                             [this](int diff) { return BlendWeight(diff); });
       PrefetchBlend(taps[lx]);
     }
