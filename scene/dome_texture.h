@@ -83,7 +83,8 @@ class DomeTextureLayout {
     int tiles = 0;  // tiles per side
     int uv_shift = 4;  // fractional bits of the records' camera pixels
     // tiles * tiles tiles of kTileSize records, row-major in each: its texels and its border
-    // (the next tile's first column and row, clamped at the edge), as its texels are laid out.
+    // (the right and lower neighbours' first column and row, the diagonal one's first record;
+    // clamped at the edge), as its texels are laid out.
     std::vector<DomeSampleRecord> records;
   };
 

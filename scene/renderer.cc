@@ -1843,9 +1843,10 @@ void Renderer::BuildTextureRecords() {
           }
         }
       });
-      // A tile's border is its right and lower neighbours' first column and row. Past the
-      // grid's edge (the last tiles' border, and their texels beyond it) the edge texel's
-      // record stands in, so the texture's last texels repeat as a clamped image's do.
+      // A tile's border is its right and lower neighbours' first column and row (and the
+      // diagonal neighbour's first record in the corner). Past the grid's edge (the last
+      // tiles' border, and their texels beyond it) the edge texel's record stands in, so the
+      // texture's last texels repeat as a clamped image's do.
       tbb::parallel_for(0, grid.tiles * grid.tiles, [&](int tile) {
         const int x0 = (tile % grid.tiles) * kT, y0 = (tile / grid.tiles) * kT;
         DomeSampleRecord* out = grid.records.data() + static_cast<size_t>(tile) * DomeTextureLayout::kTileSize;

@@ -143,7 +143,7 @@ struct FrameState {
 
 struct RendererOptions {
   // Build the dome texture's records (scene/dome_texture.h): a second or two at start-up and
-  // about 140 MB for the default dome, paid once; DomeSampling::kTexture needs it.
+  // about 150 MB for the default dome, paid once; DomeSampling::kTexture needs it.
   bool dome_texture = false;
   DomeTextureOptions texture;
 };
