@@ -95,7 +95,7 @@ class DomeRaster {
     std::uint32_t triangle;
   };
   // What one chunk of triangles adds: setups to scan and splats.
-  struct ChunkOutput {
+  struct alignas(64) ChunkOutput {
     std::vector<Setup> setups;
     std::vector<Splat> splats;
   };

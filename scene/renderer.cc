@@ -14,6 +14,7 @@
 
 #include <opencv2/imgproc.hpp>
 #include <tbb/parallel_for.h>
+#include <tbb/task_group.h>
 
 #include "absl/strings/str_cat.h"
 
@@ -816,13 +817,14 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
   // the dome: where it covers a pixel it is that pixel's background.
   const DepthLayerImage* depth = nullptr;
   DepthLayerImage offline_depth;
-  if (frame.depth && options.depth.layers != 0) {
+  auto draw_depth = [&] {
+    if (!frame.depth || options.depth.layers == 0) return;
     DepthLayerImage* target = cache ? &cache->depth_layer : &offline_depth;
     // Offline (no cache) the mesh is traced, if it has a BVH to trace (Draw rasterises it if not).
     target->Draw(*frame.depth, frame.upper_from_depth_mesh, view, upper_from_view, options.depth,
                  cache ? DepthLayerImage::Method::kRaster : DepthLayerImage::Method::kTrace);
     if (target->drawn()) depth = target;
-  }
+  };
   auto finish = [&] {
     if (depth && options.depth_legend && (options.depth.layers & kDepthWireframe)) {
       DrawHeightLegend(options.depth.height_range_m, rgb);
@@ -852,19 +854,29 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     // Moving: the frame's texture, shared by every view of the frame. The machine (tens of
     // thousands of triangles, most of them large in a view) is rasterised: cheaper than
     // tracing its pixels, whose rays mostly miss it inside its bounding boxes.
+    // The machine's raster and the depth mesh's are independent: drawn at once, each one's
+    // serial steps (clearing, sorting into bands) overlap the other's parallel ones. The depth
+    // mesh stays on this thread, not in a task: its draw may wait for a shared raster, and a
+    // task that waits could be taken up by a thread that holds one further up its stack.
     DomeRaster offline_raster;
     DomeRaster* machine_raster = nullptr;
+    tbb::task_group machine_draw;
     if (options.arm != ArmStyle::kHidden && !machine_indices_.empty()) {
       machine_raster = cache ? &cache->raster : &offline_raster;
-      const DomeRaster::FaceRanges faces = MachineFaces(frame, view, upper_from_view);
-      machine_raster->Draw(frame.machine_positions, machine_indices_, view, upper_from_view.inverse().cast<float>(),
-                           &faces);
+      machine_draw.run([&] {
+        const DomeRaster::FaceRanges faces = MachineFaces(frame, view, upper_from_view);
+        machine_raster->Draw(frame.machine_positions, machine_indices_, view, upper_from_view.inverse().cast<float>(),
+                             &faces);
+      });
       if (cache) cache->raster_holds_dome = false;
     }
+    draw_depth();
+    machine_draw.wait();
     RenderDirect(frame, upper_from_view, view, options, depth, rgb, nullptr, /*from_texture=*/true, machine_raster);
     finish();
     return;
   }
+  draw_depth();
   if (cache == nullptr) {
     RenderDirect(frame, upper_from_view, view, options, depth, rgb);
     finish();
