@@ -92,7 +92,7 @@ bool DomeRaster::CpuHasAvx2() {
 #endif
 }
 
-DomeRaster::Projected DomeRaster::Project(const Eigen::Vector3f& p) const {
+inline DomeRaster::Projected DomeRaster::Project(const Eigen::Vector3f& p) const {
   Projected q{0.0f, 0.0f, 0.0f, 0, 0, 0u};
   if (pinhole_) {
     const float inv_z = 1.0f / p.z();

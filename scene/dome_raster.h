@@ -99,7 +99,7 @@ class DomeRaster {
     std::vector<Setup> setups;
     std::vector<Splat> splats;
   };
-  Projected Project(const Eigen::Vector3f& p) const;
+  [[gnu::always_inline]] inline Projected Project(const Eigen::Vector3f& p) const;
   // Adds the triangle with view-space corners `p` (already inside the guard band and in front
   // of the eye, or clipped so) to `out`.
   void AddSetup(const Eigen::Vector3f p[3], std::uint32_t triangle, bool front_only, ChunkOutput* out) const;
