@@ -162,7 +162,7 @@ inline void GroundMap(const DomeTextureLayout& tex, __m128 x, __m128 y, __m128* 
   *v = _mm_add_ps(gc, _mm_mul_ps(y, k));
 }
 
-inline DomeLanes EvalDome(const PixelRays& rays, const DomeTextureLayout& tex, __m128 px, __m128 py) {
+[[gnu::always_inline]] inline DomeLanes EvalDome(const PixelRays& rays, const DomeTextureLayout& tex, __m128 px, __m128 py) {
   const float rg2 = tex.ground_radius() * tex.ground_radius();
   const float cz = tex.wall_centre_z(), R2 = tex.wall_radius() * tex.wall_radius();
   const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.0f), vinf = _mm_set1_ps(std::numeric_limits<float>::infinity());
@@ -557,8 +557,9 @@ void MarkSphereTiles(const std::vector<BoundingSphere>& spheres, const VirtualCa
 // The ray (origin `o`, unit direction `d`) against the plane of the triangle p0, p0 + e1,
 // p0 + e2: distance and Embree's barycentric coordinates (hit = (1 - u - v) p0 + u p1 + v p2),
 // clamped into the triangle for rays that graze its edge. False for a ray parallel to it.
-bool HitEdges(const Eigen::Vector3f& p0, const Eigen::Vector3f& e1, const Eigen::Vector3f& e2, const Eigen::Vector3f& o,
-              const Eigen::Vector3f& d, float* t, float* u, float* v) {
+[[gnu::always_inline]] inline bool HitEdges(const Eigen::Vector3f& p0, const Eigen::Vector3f& e1, const Eigen::Vector3f& e2,
+                                            const Eigen::Vector3f& o, const Eigen::Vector3f& d, float* t, float* u,
+                                            float* v) {
   const Eigen::Vector3f pvec = d.cross(e2);
   const float det = e1.dot(pvec);
   if (std::abs(det) < 1e-12f) return false;
@@ -931,7 +932,10 @@ DomeRaster::FaceRanges Renderer::MachineFaces(const FrameState& frame, const Vir
   return faces;
 }
 
-Renderer::MachineTexel Renderer::PlaceMachineTexel(int link, unsigned prim, float u, float v, float footprint_m) const {
+// This and ShadeMachineTexel, HitEdges and EvalDome run per pixel (or per four), and GCC kept
+// them out of line: inlined by force, the harness's views render 4 - 5 % faster.
+[[gnu::always_inline]] inline Renderer::MachineTexel Renderer::PlaceMachineTexel(int link, unsigned prim, float u, float v,
+                                                                                 float footprint_m) const {
   const MachineSurface& surface = machine_surfaces_[link];
   if (!surface.levels) return {};
   const TriangleMesh& mesh = machine_->links()[link].visual;
@@ -949,8 +953,9 @@ Renderer::MachineTexel Renderer::PlaceMachineTexel(int link, unsigned prim, floa
           static_cast<std::uint16_t>(t.fy)};
 }
 
-Eigen::Vector3f Renderer::ShadeMachineTexel(int link, const MachineTexel& texel, const Eigen::Vector3f& n,
-                                            const Eigen::Vector3f& d) const {
+[[gnu::always_inline]] inline Eigen::Vector3f Renderer::ShadeMachineTexel(int link, const MachineTexel& texel,
+                                                                          const Eigen::Vector3f& n,
+                                                                          const Eigen::Vector3f& d) const {
   Eigen::Vector3f albedo;
   if (texel.p == nullptr) {
     albedo = machine_->links()[link].visual.base_color * 255.0f;
