@@ -99,6 +99,8 @@ class DomeRaster {
     std::vector<Setup> setups;
     std::vector<Splat> splats;
   };
+  // Inlined by force (dome_raster.cc alone calls it): as a call per vertex it cost 4 % of the
+  // depth mesh's draw.
   [[gnu::always_inline]] inline Projected Project(const Eigen::Vector3f& p) const;
   // Adds the triangle with view-space corners `p` (already inside the guard band and in front
   // of the eye, or clipped so) to `out`.
