@@ -309,7 +309,8 @@ void BM_DepthLayers1280x720(benchmark::State& state) {
   }
   for (size_t p = 0; p < static_cast<size_t>(view.width) * view.height; ++p) covered += (image.rgba(p) >> 24) != 0;
   state.counters["covered_percent"] = 100.0 * covered / (static_cast<double>(view.width) * view.height);
-  state.counters["grid_level"] = image.level();
+  state.counters["grid_level"] = image.level();  // the coarsest of its blocks'
+  state.counters["grid_finest"] = image.finest_level();
 }
 BENCHMARK(BM_DepthLayers1280x720)
     ->ArgsProduct({{0, 1, 2, 3, 4}, {0, 1}})

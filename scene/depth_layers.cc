@@ -120,6 +120,22 @@ inline float Coverage(float distance_px, float half_width_px) {
   return std::clamp(half_width_px + 0.5f - distance_px, 0.0f, 1.0f);
 }
 
+// What a raster draw of a mesh in blocks builds per view (BlockGrids, DrawList), kept with
+// the raster so that it is allocated once per core, not per viewer.
+struct BlockScratch {
+  std::vector<Eigen::Vector2f> sample_px;
+  std::vector<std::uint8_t> sample_state;
+  std::vector<float> block_side;
+  std::vector<std::int8_t> block_grid;
+  std::vector<std::uint32_t> indices, used;
+  std::vector<std::uint8_t> triangle_grid;
+};
+
+struct LeasedRaster {
+  DomeRaster raster;
+  BlockScratch blocks;
+};
+
 // The rasters that draw depth meshes, shared by every view: a daemon calls Draw from one thread
 // per viewer, and a raster of a 1280 x 720 view holds about 15 MB. At most as many draw at once
 // as there are cores (the draw itself is parallel, more would only queue inside TBB), so that
@@ -132,7 +148,7 @@ class RasterLease {
     pool.freed.wait(lock, [&] { return !pool.idle.empty() || pool.created < pool.limit; });
     if (pool.idle.empty()) {
       ++pool.created;
-      raster_ = std::make_unique<DomeRaster>();
+      raster_ = std::make_unique<LeasedRaster>();
     } else {
       raster_ = std::move(pool.idle.back());
       pool.idle.pop_back();
@@ -148,13 +164,14 @@ class RasterLease {
   }
   RasterLease(const RasterLease&) = delete;
   RasterLease& operator=(const RasterLease&) = delete;
-  DomeRaster& raster() { return *raster_; }
+  DomeRaster& raster() { return raster_->raster; }
+  BlockScratch& blocks() { return raster_->blocks; }
 
  private:
   struct Pool {
     std::mutex mu;
     std::condition_variable freed;
-    std::vector<std::unique_ptr<DomeRaster>> idle;
+    std::vector<std::unique_ptr<LeasedRaster>> idle;
     unsigned created = 0;
     unsigned limit = std::max(1u, std::thread::hardware_concurrency());
   };
@@ -162,8 +179,192 @@ class RasterLease {
     static Pool* pool = new Pool();  // never destroyed: leases may end during static destruction
     return *pool;
   }
-  std::unique_ptr<DomeRaster> raster_;
+  std::unique_ptr<LeasedRaster> raster_;
 };
+
+// The grid each block of `mesh` is drawn with in `view` (DepthMeshBlocks), into
+// scratch->block_grid: -1 for a block wholly outside the view, else the coarsest grid, not
+// finer than `min_grid`, whose triangles' sides stay within `max_px` there. A block's side is
+// the longest of the full grid's sides per step over the coarsest grid's kept triangles in it
+// (their sides over the steps of the full grid they span): the longest, not a percentile, as
+// the block is small enough to be judged whole, and kept triangles only, so that a depth jump
+// (the bucket over the ground) does not count as a long side. A triangle reaching behind the
+// eye takes the full grid.
+void BlockGrids(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh, int min_grid,
+                float max_px, BlockScratch* scratch) {
+  const DepthMeshBlocks& blocks = mesh.blocks;
+  const bool pinhole = view.projection == Projection::kPinhole;
+  const float focal = pinhole ? static_cast<float>(view.FocalPx()) : 0.0f;
+  const float inv_mpp = pinhole ? 0.0f : static_cast<float>(1.0 / view.metres_per_pixel);
+  const float w = static_cast<float>(view.width), h = static_cast<float>(view.height);
+  const float cx = 0.5f * w, cy = 0.5f * h;
+  constexpr float kNearM = 1e-3f;
+  const DepthMeshLevel& sampled = mesh.coarser.back();
+  enum : std::uint8_t { kNone = 0, kSeen = 1, kBehind = 2 };
+  const size_t nv = sampled.positions_in_upper.size();
+  scratch->sample_px.resize(nv);
+  scratch->sample_state.resize(nv);
+  for (size_t v = 0; v < nv; ++v) {
+    std::uint8_t state = kNone;
+    if (sampled.valid[v]) {
+      const Eigen::Vector3f p = view_from_mesh * sampled.positions_in_upper[v];
+      if (!pinhole) {
+        scratch->sample_px[v] = Eigen::Vector2f(p.x() * inv_mpp + cx, p.y() * inv_mpp + cy);
+        state = kSeen;
+      } else if (p.z() < kNearM) {
+        state = kBehind;
+      } else {
+        scratch->sample_px[v] = Eigen::Vector2f(focal * p.x() / p.z() + cx, focal * p.y() / p.z() + cy);
+        state = kSeen;
+      }
+    }
+    scratch->sample_state[v] = state;
+  }
+  const size_t n = static_cast<size_t>(blocks.cols) * blocks.rows;
+  scratch->block_side.assign(n, -1.0f);
+  const int stride = sampled.stride, gcols = sampled.cols, grows = sampled.rows;
+  const double inv_gcols = 1.0 / gcols;
+  // The full grid's column (row) of the sampled grid's column (row) g: a multiple of its
+  // stride, or the last.
+  auto full_col = [&](int g) { return g == gcols - 1 ? mesh.cols - 1 : g * stride; };
+  auto full_row = [&](int g) { return g == grows - 1 ? mesh.rows - 1 : g * stride; };
+  for (size_t t = 0; t < sampled.indices.size(); t += 3) {
+    const std::uint32_t* v = &sampled.indices[t];
+    // v[0] is its quad's top-left corner (the header comment of depth_mesh.h).
+    const int gj = static_cast<int>((v[0] + 0.5) * inv_gcols), gi = static_cast<int>(v[0]) - gj * gcols;
+    const int i0 = full_col(gi), j0 = full_row(gj);
+    const float dx = static_cast<float>(full_col(gi + 1) - i0), dy = static_cast<float>(full_row(gj + 1) - j0);
+    float side = 0.0f;
+    for (int e = 0; e < 3; ++e) {
+      const std::uint32_t a = v[e], b = v[(e + 1) % 3];
+      if (scratch->sample_state[a] == kBehind || scratch->sample_state[b] == kBehind) {
+        side = std::numeric_limits<float>::infinity();
+        break;
+      }
+      // Corners one row apart (a vertical side), one column apart, or both (the diagonal).
+      const std::uint32_t d = a > b ? a - b : b - a;
+      const float steps = d == 1 ? dx : d == static_cast<std::uint32_t>(gcols) ? dy : std::max(dx, dy);
+      if (!(steps > 0.0f)) continue;
+      side = std::max(side, (scratch->sample_px[a] - scratch->sample_px[b]).norm() / steps);
+    }
+    float& block = scratch->block_side[static_cast<size_t>(j0 / DepthMeshBlocks::kQuads) * blocks.cols +
+                                       i0 / DepthMeshBlocks::kQuads];
+    block = std::max(block, side);
+  }
+  const int grids = static_cast<int>(mesh.coarser.size());
+  scratch->block_grid.resize(n);
+  for (size_t b = 0; b < n; ++b) {
+    const Eigen::AlignedBox3f& box = blocks.bounds[b];
+    // Outside when all eight corners lie beyond one of the view's planes (a pixel of margin).
+    bool outside = box.isEmpty();
+    if (!outside) {
+      unsigned all = 0x3F;
+      for (int c = 0; c < 8; ++c) {
+        const Eigen::Vector3f p = view_from_mesh * box.corner(static_cast<Eigen::AlignedBox3f::CornerType>(c));
+        unsigned out = 0;
+        if (pinhole) {
+          out |= (focal * p.x() < -(cx + 1.0f) * p.z()) ? 1u : 0u;
+          out |= (focal * p.x() > (w - cx + 1.0f) * p.z()) ? 2u : 0u;
+          out |= (focal * p.y() < -(cy + 1.0f) * p.z()) ? 4u : 0u;
+          out |= (focal * p.y() > (h - cy + 1.0f) * p.z()) ? 8u : 0u;
+          out |= p.z() < kNearM ? 16u : 0u;
+        } else {
+          const float u = p.x() * inv_mpp + cx, v = p.y() * inv_mpp + cy;
+          out |= (u < -1.0f ? 1u : 0u) | (u > w + 1.0f ? 2u : 0u) | (v < -1.0f ? 4u : 0u) | (v > h + 1.0f ? 8u : 0u);
+          out |= p.z() < 0.0f ? 16u : 0u;
+        }
+        all &= out;
+      }
+      outside = all != 0;
+    }
+    if (outside) {
+      scratch->block_grid[b] = -1;
+      continue;
+    }
+    float side = scratch->block_side[b];
+    if (side < 0.0f) {
+      // No triangle of the coarsest grid to judge by (a depth jump or a hole cuts them all,
+      // while finer triangles are kept): its neighbours' longest side.
+      const int bx = static_cast<int>(b % static_cast<size_t>(blocks.cols)), by = static_cast<int>(b / static_cast<size_t>(blocks.cols));
+      for (int y = std::max(0, by - 1); y <= std::min(blocks.rows - 1, by + 1); ++y) {
+        for (int x = std::max(0, bx - 1); x <= std::min(blocks.cols - 1, bx + 1); ++x) {
+          side = std::max(side, scratch->block_side[static_cast<size_t>(y) * blocks.cols + x]);
+        }
+      }
+    }
+    int grid = 0;
+    if (side >= 0.0f && std::isfinite(side)) {
+      while (grid < grids && side * static_cast<float>(mesh.coarser[static_cast<size_t>(grid)].stride) <= max_px) ++grid;
+    } else if (side < 0.0f) {
+      grid = min_grid;  // nothing sampled near it either
+    }
+    scratch->block_grid[b] = static_cast<std::int8_t>(std::max(grid, min_grid));
+  }
+}
+
+// The triangles to draw for scratch->block_grid, into scratch->indices (full-grid vertex
+// indices), the grid of each into scratch->triangle_grid and the vertices they use into
+// scratch->used. Each drawn block adds its own triangles in its grid and, along each edge
+// whose neighbour is drawn finer, that neighbour's strip along the edge in its own grid (the
+// seam's cover, DepthMeshBlocks). Returns the coarsest grid drawn (-1: none).
+int DrawList(const DepthMesh& mesh, BlockScratch* scratch) {
+  const DepthMeshBlocks& blocks = mesh.blocks;
+  constexpr int kQ = DepthMeshBlocks::kQuads;
+  scratch->indices.clear();
+  scratch->triangle_grid.clear();
+  scratch->used.clear();
+  int coarsest = -1;
+  auto add = [&](int grid, int block, DepthMeshBlocks::Part part) {
+    const size_t count = mesh.AppendBlock(grid, block, part, &scratch->indices);
+    scratch->triangle_grid.insert(scratch->triangle_grid.end(), count, static_cast<std::uint8_t>(grid));
+  };
+  for (int by = 0; by < blocks.rows; ++by) {
+    for (int bx = 0; bx < blocks.cols; ++bx) {
+      const int b = by * blocks.cols + bx;
+      const int grid = scratch->block_grid[static_cast<size_t>(b)];
+      if (grid < 0) continue;
+      coarsest = std::max(coarsest, grid);
+      add(grid, b, DepthMeshBlocks::kOwn);
+      struct Side {
+        int x, y;
+        DepthMeshBlocks::Part facing;
+      };
+      const Side sides[4] = {{bx, by - 1, DepthMeshBlocks::kBottom},
+                             {bx, by + 1, DepthMeshBlocks::kTop},
+                             {bx - 1, by, DepthMeshBlocks::kRight},
+                             {bx + 1, by, DepthMeshBlocks::kLeft}};
+      for (const Side& side : sides) {
+        if (side.x < 0 || side.y < 0 || side.x >= blocks.cols || side.y >= blocks.rows) continue;
+        const int nb = side.y * blocks.cols + side.x;
+        const int other = scratch->block_grid[static_cast<size_t>(nb)];
+        if (other >= 0 && other < grid) add(grid, nb, side.facing);
+      }
+      // The block's vertices on its grid: every 2^grid-th column and row, and the last. A
+      // seam strip's vertices lie in the finer neighbour, on its grid too. Its right column
+      // (bottom row) is left to the neighbour there when that one is drawn on the same grid
+      // or a finer one, whose vertices along the edge include these: each vertex is then
+      // projected once (the neighbour's own right column or bottom row goes on the same way,
+      // down to the mesh's last).
+      auto drawn_no_coarser = [&](int x, int y) {
+        if (x >= blocks.cols || y >= blocks.rows) return false;
+        const int other = scratch->block_grid[static_cast<size_t>(y) * blocks.cols + x];
+        return other >= 0 && other <= grid;
+      };
+      const int stride = 1 << grid;
+      const int i0 = kQ * bx, i1 = std::min(i0 + kQ, mesh.cols - 1);
+      const int j0 = kQ * by, j1 = std::min(j0 + kQ, mesh.rows - 1);
+      const int i_last = drawn_no_coarser(bx + 1, by) ? i1 - 1 : i1;
+      const int j_last = drawn_no_coarser(bx, by + 1) ? j1 - 1 : j1;
+      for (int j = j0; j <= j_last; j = j == j1 ? j1 + 1 : std::min(j + stride, j1)) {
+        const std::uint32_t row = static_cast<std::uint32_t>(j) * static_cast<std::uint32_t>(mesh.cols);
+        for (int i = i0; i <= i_last; i = i == i1 ? i1 + 1 : std::min(i + stride, i1)) {
+          scratch->used.push_back(row + static_cast<std::uint32_t>(i));
+        }
+      }
+    }
+  }
+  return coarsest;
+}
 
 }  // namespace
 
@@ -312,37 +513,50 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   written_ = DomeRaster::PixelBounds();
   drawn_ = false;
   level_ = 0;
+  finest_level_ = 0;
   colour_level_ = 0;
   const DepthMesh& mesh = depth.mesh;
   const unsigned layers = style.layers & (kDepthSurface | kDepthWireframe | kDepthPoints);
   if (layers == 0 || mesh.triangle_count() == 0) return;
   const Eigen::Isometry3f view_from_mesh = upper_from_view.inverse().cast<float>() * upper_from_mesh;
-  if (method == Method::kRaster && !mesh.coarser.empty() &&
-      (style.colour_grid_max_px > 0.0f || style.shape_grid_max_px > 0.0f)) {
-    // One sampling of the mesh in the view serves both choices.
-    const float side = DepthGridSidePx(mesh, view, view_from_mesh);
-    colour_level_ = DepthGridLevel(mesh, side, style.colour_grid_max_px);
-    level_ = std::max(colour_level_, DepthGridLevel(mesh, side, style.shape_grid_max_px));
+  // The triangles are chosen block by block (DepthMeshBlocks) when the raster draws coarser
+  // grids; otherwise they are the full grid's.
+  const bool by_blocks = method == Method::kRaster && !mesh.coarser.empty() &&
+                         mesh.blocks.grids.size() == mesh.coarser.size() + 1 && style.shape_grid_max_px > 0.0f;
+  if (by_blocks && style.colour_grid_max_px > 0.0f) {
+    colour_level_ = DepthGridLevel(mesh, DepthGridSidePx(mesh, view, view_from_mesh), style.colour_grid_max_px);
   }
-  // The surface's colours: the shape's own corners when both grids are one, else looked up
-  // in the colour grid at the point's place in the full grid (the last column and row of a
-  // coarser grid are nearer than a stride to the one before; the lookup takes them a stride
-  // apart, off by at most half a vertex along the mesh's edge).
+  // The surface's colours: a triangle's own corners when it belongs to the colour grid, else
+  // (a coarser one) looked up in the colour grid at the point's place in the full grid (the
+  // last column and row of a coarser grid are nearer than a stride to the one before; the
+  // lookup takes them a stride apart, off by at most half a vertex along the mesh's edge).
   const DepthMeshLevel* colour_grid = colour_level_ > 0 ? &mesh.coarser[static_cast<size_t>(colour_level_ - 1)] : nullptr;
-  const bool textured = level_ > colour_level_;
   const int colour_cols = colour_grid ? colour_grid->cols : mesh.cols;
   const int colour_rows = colour_grid ? colour_grid->rows : mesh.rows;
   const float colour_per_full = colour_grid ? 1.0f / static_cast<float>(colour_grid->stride) : 1.0f;
   const std::array<std::uint8_t, 3>* colour_rgb = colour_grid ? colour_grid->rgb.data() : mesh.rgb.data();
   const std::uint8_t* colour_valid = colour_grid ? colour_grid->valid.data() : mesh.valid.data();
-  // The grid drawn: its vertices' positions, colours and heights, and their place in the full
-  // grid (whose vertex columns and rows the wireframe and the dots count in).
-  const DepthMeshLevel* coarse = level_ > 0 ? &mesh.coarser[static_cast<size_t>(level_ - 1)] : nullptr;
-  const std::vector<Eigen::Vector3f>& positions = coarse ? coarse->positions_in_upper : mesh.positions_in_upper;
-  const std::vector<std::uint32_t>& indices = coarse ? coarse->indices : mesh.indices;
-  const std::array<std::uint8_t, 3>* vertex_rgb = coarse ? coarse->rgb.data() : mesh.rgb.data();
-  const float* vertex_height = coarse ? coarse->height_m.data() : mesh.height_m.data();
-  const std::uint32_t* full_vertex = coarse ? coarse->full_vertex.data() : nullptr;
+  // Triangles name full-grid vertices, whichever grid they belong to (every grid's vertices
+  // are full-grid ones, with their positions and heights); the colours of a grid's vertices
+  // are its own, at (i >> grid, j >> grid), or its last column or row.
+  const float* vertex_height = mesh.height_m.data();
+  struct GridColours {
+    const std::array<std::uint8_t, 3>* rgb;
+    int cols, rows;
+  };
+  std::array<GridColours, 1 + DepthMesh::kMaxCoarser> grid_colours;
+  grid_colours[0] = {mesh.rgb.data(), mesh.cols, mesh.rows};
+  for (size_t l = 0; l < mesh.coarser.size() && l < DepthMesh::kMaxCoarser; ++l) {
+    grid_colours[l + 1] = {mesh.coarser[l].rgb.data(), mesh.coarser[l].cols, mesh.coarser[l].rows};
+  }
+  // The colour of full-grid vertex v, at column and row g, in grid `grid`.
+  auto vertex_rgb = [&](int grid, std::uint32_t v, const Eigen::Vector2f& g) -> const std::array<std::uint8_t, 3>* {
+    const GridColours& c = grid_colours[static_cast<size_t>(grid)];
+    if (grid == 0) return &c.rgb[v];
+    const int i = static_cast<int>(g.x()), j = static_cast<int>(g.y());
+    const int gi = i == mesh.cols - 1 ? c.cols - 1 : i >> grid, gj = j == mesh.rows - 1 ? c.rows - 1 : j >> grid;
+    return &c.rgb[static_cast<size_t>(gj) * c.cols + gi];
+  };
 
   const PixelRays rays(view, upper_from_view);
   const Eigen::Isometry3f mesh_from_upper = upper_from_mesh.inverse();
@@ -356,13 +570,29 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   RasterLease lease;
   DomeRaster& raster = lease.raster();
   const std::vector<Eigen::Vector3f>& view_positions = raster.view_positions();
+  const std::vector<std::uint32_t>* indices_drawn = &mesh.indices;
+  const std::uint8_t* triangle_grid = nullptr;  // null: all of the full grid
   // The pixels to look at: for the raster only those it can have drawn, else the whole view.
   DomeRaster::PixelBounds scan{0, 0, width_ - 1, height_ - 1};
   if (method == Method::kRaster) {
-    raster.Draw(positions, indices, view, view_from_mesh);
+    if (by_blocks) {
+      BlockScratch& blocks = lease.blocks();
+      BlockGrids(mesh, view, view_from_mesh, colour_level_, style.shape_grid_max_px, &blocks);
+      level_ = std::max(0, DrawList(mesh, &blocks));
+      finest_level_ = level_;
+      for (const std::int8_t grid : blocks.block_grid) {
+        if (grid >= 0) finest_level_ = std::min<int>(finest_level_, grid);
+      }
+      indices_drawn = &blocks.indices;
+      triangle_grid = blocks.triangle_grid.data();
+      raster.Draw(mesh.positions_in_upper, blocks.indices, view, view_from_mesh, nullptr, &blocks.used);
+    } else {
+      raster.Draw(mesh.positions_in_upper, mesh.indices, view, view_from_mesh);
+    }
     scan = raster.bounds();
     if (scan.empty()) return;
   }
+  const std::vector<std::uint32_t>& indices = *indices_drawn;
   written_ = scan;
   const bool need_grid = (layers & (kDepthWireframe | kDepthPoints)) != 0;
   const float wire_half = 0.5f * style.wire_width_px;
@@ -373,12 +603,13 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
   const int point_every = std::max(1, style.point_every);
   const int cols = mesh.cols;
 
-  // The layers at pixel (x, y), where its ray crosses the triangle with vertices k (grid
-  // coordinates g) at barycentric coordinates (b1, b2) and distance t; db[axis] is how much
-  // (b1, b2) change from there to the right (0) and lower (1) neighbour's crossing of the
-  // same plane (when have_db). True when the pixel got a colour.
-  auto shade = [&](int x, int y, const std::uint32_t k[3], const Eigen::Vector2f g[3], float b1, float b2, float t,
-                   bool have_db, const float db[2][2]) {
+  // The layers at pixel (x, y), where its ray crosses the triangle of `grid` with vertices k
+  // (grid coordinates g, colours rgb) at barycentric coordinates (b1, b2) and distance t;
+  // db[axis] is how much (b1, b2) change from there to the right (0) and lower (1)
+  // neighbour's crossing of the same plane (when have_db). True when the pixel got a colour.
+  auto shade = [&](int x, int y, const std::uint32_t k[3], int grid, const Eigen::Vector2f g[3],
+                   const std::array<std::uint8_t, 3>* const rgb[3], float b1, float b2, float t, bool have_db,
+                   const float db[2][2]) {
     // The raster and Embree may report a triangle for a pixel whose centre lies a hair
     // outside it (shared edges, float rounding): clamp into the triangle.
     b1 = std::clamp(b1, 0.0f, 1.0f);
@@ -389,7 +620,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
     float alpha = 0.0f;
     if (layers & kDepthSurface) {
       bool done = false;
-      if (textured) {
+      if (grid > colour_level_) {
         // Bilinear over the colour grid's valid vertices around the point; none valid (a hole
         // of the colour grid inside a triangle of the shape's): the corners' colours.
         const Eigen::Vector2f here = (w[0] * g[0] + w[1] * g[1] + w[2] * g[2]) * colour_per_full;
@@ -419,7 +650,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
       }
       if (!done) {
         for (int i = 0; i < 3; ++i) {
-          const auto& c = vertex_rgb[k[i]];
+          const auto& c = *rgb[i];
           red += w[i] * static_cast<float>(c[0]);
           green += w[i] * static_cast<float>(c[1]);
           blue += w[i] * static_cast<float>(c[2]);
@@ -478,12 +709,10 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
     distance_[pixel] = t;
     return true;
   };
-  auto grid_of = [cols, full_vertex](std::uint32_t v) {
-    if (full_vertex) v = full_vertex[v];
+  auto grid_of = [cols](std::uint32_t v) {
     return Eigen::Vector2f(static_cast<float>(v % static_cast<std::uint32_t>(cols)),
                            static_cast<float>(v / static_cast<std::uint32_t>(cols)));
   };
-
   std::atomic<bool> any{false};
   tbb::parallel_for(tbb::blocked_range<int>(scan.y0, scan.y1 + 1, 8), [&](const tbb::blocked_range<int>& rows) {
     bool local_any = false;
@@ -500,7 +729,6 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
           if (raster_row[x] == DomeRaster::kNoTriangle) continue;
           const std::uint32_t* k = &indices[3 * static_cast<size_t>(raster_row[x])];
           for (int i = 0; i < 3; ++i) __builtin_prefetch(&view_positions[k[i]]);
-          __builtin_prefetch(&vertex_rgb[k[0]]);
         }
         // In the raster's view frame, with the plane's forms set once per triangle: a
         // triangle covers a few pixels of a row, which share them.
@@ -509,16 +737,20 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
         bool usable = false;
         PlaneForms pf;
         std::uint32_t k[3] = {0, 0, 0};
+        int grid = 0;
         Eigen::Vector2f g[3];
+        const std::array<std::uint8_t, 3>* rgb[3] = {nullptr, nullptr, nullptr};
         for (int x = scan.x0; x <= scan.x1; ++x) {
           const std::uint32_t tri = raster_row[x];
           // Most pixels of a view do not see the mesh.
           if (tri == DomeRaster::kNoTriangle) continue;
           if (tri != last) {
             last = tri;
+            grid = triangle_grid ? triangle_grid[tri] : 0;
             for (int i = 0; i < 3; ++i) {
               k[i] = indices[3 * static_cast<size_t>(tri) + i];
               g[i] = grid_of(k[i]);
+              rgb[i] = vertex_rgb(grid, k[i], g[i]);
             }
             usable = pf.Set(view_positions[k[0]], view_positions[k[1]], view_positions[k[2]], rays.pinhole, rays.focal,
                             rays.mpp);
@@ -542,7 +774,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
             db[axis][0] = (n1 + pf.f1[axis]) * inv_n - b1;
             db[axis][1] = (n2 + pf.f2[axis]) * inv_n - b2;
           }
-          local_any |= shade(x, y, k, g, b1, b2, t, have_db, db);
+          local_any |= shade(x, y, k, grid, g, rgb, b1, b2, t, have_db, db);
         }
         continue;
       }
@@ -573,6 +805,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
         float t, b1, b2;
         if (!CrossPlane(p0, p1, p2, om, dm, &t, &b1, &b2)) continue;
         const Eigen::Vector2f g[3] = {grid_of(k[0]), grid_of(k[1]), grid_of(k[2])};
+        const std::array<std::uint8_t, 3>* const rgb[3] = {&mesh.rgb[k[0]], &mesh.rgb[k[1]], &mesh.rgb[k[2]]};
         // The neighbours' rays from this one's: a pinhole's direction through pixel (u, v) is
         // M (u, v, f) / |(u, v, f)|, and the plane crossing's coordinates do not depend on the
         // direction's length; an orthographic ray moves its origin.
@@ -590,7 +823,7 @@ void DepthLayerImage::Draw(const DepthMeshFrame& depth, const Eigen::Isometry3f&
           db[axis][0] = c1 - b1;
           db[axis][1] = c2 - b2;
         }
-        local_any |= shade(x, y, k, g, b1, b2, t, have_db, db);
+        local_any |= shade(x, y, k, 0, g, rgb, b1, b2, t, have_db, db);
       }
     }
     if (local_any) any.store(true, std::memory_order_relaxed);

@@ -56,19 +56,22 @@ struct DepthLayerStyle {
   float wire_width_px = 1.5f;
   int point_every = 1;                    // a dot on every this many mesh vertices (both ways)
   float point_radius_px = 1.2f;
-  // Coarser grids (DepthMesh::coarser) for the raster, by the longest side of the grid's
-  // triangles in the view at 9 of 10 places sampled over the mesh's part in the view (0: the
-  // full grid). A mesh seen from afar is foreshortened into slivers a pixel or two long and a
-  // fraction of one high, and the raster pays per triangle, not per pixel.
-  //  - shape: the triangles drawn come from the coarsest grid whose sides stay within this;
-  //    at 8 px silhouettes and the rims of holes keep their outline, while every 4th vertex
-  //    of the front-high preset (sides up to 12 px) shows steps along the pit's rim.
+  // Coarser grids (DepthMesh::coarser) for the raster (0: the full grid). A mesh seen from
+  // afar is foreshortened into slivers a pixel or two long and a fraction of one high, and
+  // the raster pays per triangle, not per pixel.
+  //  - shape: each block of the mesh (DepthMeshBlocks, 16 x 16 quads of the full grid) is
+  //    drawn from the coarsest grid whose triangles' sides stay within this there (over the
+  //    coarsest grid's triangles in the block), so that a mesh seen at a slant is drawn fine
+  //    where it is near and coarse where it is far; blocks wholly outside the view are not
+  //    drawn. At 8 px silhouettes and the rims of holes keep their outline, while every 4th
+  //    vertex of the front-high preset (sides up to 12 px) shows steps along the pit's rim.
   //  - colour: the surface's colours come from the coarsest grid whose sides stay within
-  //    this (never coarser than the shape's), interpolated bilinearly at the point's place in
-  //    that grid, so a coarse triangle shows the colour image's detail down to a few pixels
-  //    instead of blending its three corners; a grid of coarser vertices is the full one's
-  //    colours filtered, so a view from afar does not alias the colour image.
-  // The trace (offline) always draws the full grid.
+  //    this at 9 of 10 places sampled over the mesh's part in the view (no block is drawn
+  //    coarser), interpolated bilinearly at the point's place in that grid, so a coarse
+  //    triangle shows the colour image's detail down to a few pixels instead of blending its
+  //    three corners; a grid of coarser vertices is the full one's colours filtered, so a view
+  //    from afar does not alias the colour image.
+  // The trace (offline) always draws the full grid, and so does the raster with shape 0.
   float shape_grid_max_px = 8.0f;
   float colour_grid_max_px = 3.0f;
 
@@ -108,9 +111,11 @@ class DepthLayerImage {
   float distance(size_t pixel) const { return distance_[pixel]; }
   // Every pixel outside these has coverage 0.
   const DomeRaster::PixelBounds& written() const { return written_; }
-  // The grids the last draw used for its triangles and its colours: 0 the full one, l
-  // DepthMesh::coarser[l - 1].
+  // The grids the last draw used: for its triangles the coarsest and the finest (the raster
+  // picks one per block of the mesh, DepthMeshBlocks), and for its colours; 0 the full one,
+  // l DepthMesh::coarser[l - 1].
   int level() const { return level_; }
+  int finest_level() const { return finest_level_; }
   int colour_level() const { return colour_level_; }
   // Memory it holds, bytes: its picture. The raster it draws with is shared scratch, one per
   // core for all views, held only while drawing.
@@ -132,6 +137,7 @@ class DepthLayerImage {
   int width_ = 0, height_ = 0;
   bool drawn_ = false;
   int level_ = 0;
+  int finest_level_ = 0;
   int colour_level_ = 0;
   // Every pixel outside these is (0, +infinity): what the next draw has to clear.
   DomeRaster::PixelBounds written_;

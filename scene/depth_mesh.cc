@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 
 #include "absl/strings/str_cat.h"
 
@@ -123,8 +124,103 @@ void BuildCoarser(float jump_abs, float jump_rel_per_px, DepthMesh* mesh) {
   mesh->coarser.resize(levels);
 }
 
+// The blocks of a built mesh with its coarser grids (DepthMeshBlocks).
+void BuildBlocks(DepthMesh* mesh) {
+  DepthMeshBlocks& out = mesh->blocks;
+  constexpr int kQ = DepthMeshBlocks::kQuads;
+  const int cols = mesh->cols, rows = mesh->rows;
+  out.cols = (cols - 2) / kQ + 1;
+  out.rows = (rows - 2) / kQ + 1;
+  // Bounds: per row of vertices the box of each block column's span, merged into the blocks
+  // whose vertices the row holds (a row on a block edge belongs to both).
+  const size_t blocks = static_cast<size_t>(out.cols) * out.rows;
+  out.bounds.assign(blocks, Eigen::AlignedBox3f());
+  constexpr float kInf = std::numeric_limits<float>::infinity();
+  for (int j = 0; j < rows; ++j) {
+    const Eigen::Vector3f* p = &mesh->positions_in_upper[static_cast<size_t>(j) * cols];
+    const std::uint8_t* ok = &mesh->valid[static_cast<size_t>(j) * cols];
+    const int by0 = std::min(j / kQ, out.rows - 1), by1 = j % kQ == 0 && j > 0 ? j / kQ - 1 : by0;
+    for (int bx = 0; bx < out.cols; ++bx) {
+      const int i1 = std::min(kQ * bx + kQ, cols - 1);
+      float x0 = kInf, y0 = kInf, z0 = kInf, x1 = -kInf, y1 = -kInf, z1 = -kInf;
+      for (int i = kQ * bx; i <= i1; ++i) {
+        if (!ok[i]) continue;
+        x0 = std::min(x0, p[i].x()), y0 = std::min(y0, p[i].y()), z0 = std::min(z0, p[i].z());
+        x1 = std::max(x1, p[i].x()), y1 = std::max(y1, p[i].y()), z1 = std::max(z1, p[i].z());
+      }
+      if (!(x0 <= x1)) continue;
+      for (int by = by1; by <= by0; ++by) {
+        Eigen::AlignedBox3f& box = out.bounds[static_cast<size_t>(by) * out.cols + bx];
+        box.extend(Eigen::Vector3f(x0, y0, z0));
+        box.extend(Eigen::Vector3f(x1, y1, z1));
+      }
+    }
+  }
+  // Runs: a grid's triangles are in the order of their quads' top-left corners (the header
+  // comment), so one walk through them finds each row's runs.
+  const size_t grids = 1 + mesh->coarser.size();
+  out.grids.resize(grids);
+  for (size_t g = 0; g < grids; ++g) {
+    const DepthMeshLevel* level = g == 0 ? nullptr : &mesh->coarser[g - 1];
+    const std::vector<std::uint32_t>& tris = level ? level->indices : mesh->indices;
+    const std::uint32_t* full = level ? level->full_vertex.data() : nullptr;
+    const std::uint32_t gcols = static_cast<std::uint32_t>(level ? level->cols : cols);
+    const int grows = level ? level->rows : rows;
+    DepthMeshBlocks::Grid& grid = out.grids[g];
+    grid.stride = level ? level->stride : 1;
+    grid.quad_rows = grows - 1;
+    const std::uint32_t per_block = static_cast<std::uint32_t>(kQ / grid.stride);  // quad columns
+    const size_t runs = static_cast<size_t>(grid.quad_rows) * out.cols;
+    grid.run_start.resize(runs + 1);
+    grid.run_first_column.resize(runs);
+    grid.run_last_column.resize(runs);
+    const size_t n = tris.size() / 3;
+    grid.indices.resize(full ? 3 * n : 0);
+    for (size_t k = 0; k < grid.indices.size(); ++k) grid.indices[k] = full[tris[k]];
+    size_t t = 0;
+    for (int r = 0; r < grid.quad_rows; ++r) {
+      const std::uint32_t row = static_cast<std::uint32_t>(r) * gcols;
+      for (int c = 0; c < out.cols; ++c) {
+        const size_t run = static_cast<size_t>(r) * out.cols + c;
+        grid.run_start[run] = static_cast<std::uint32_t>(t);
+        const std::uint32_t first = static_cast<std::uint32_t>(c) * per_block;
+        const std::uint32_t end = std::min(first + per_block, gcols - 1);  // past the block's quads
+        std::uint8_t first_column = 0, last_column = 0;
+        for (; t < n && tris[3 * t] < row + end; ++t) {
+          const std::uint32_t i = tris[3 * t] - row;
+          first_column += i == first;
+          last_column += i == end - 1;
+        }
+        grid.run_first_column[run] = first_column;
+        grid.run_last_column[run] = last_column;
+      }
+    }
+    grid.run_start[runs] = static_cast<std::uint32_t>(t);
+  }
+}
+
 }  // namespace
 
+size_t DepthMesh::AppendBlock(int grid, int block, DepthMeshBlocks::Part part, std::vector<std::uint32_t>* out) const {
+  using B = DepthMeshBlocks;
+  const B::Grid& g = blocks.grids[static_cast<size_t>(grid)];
+  const std::vector<std::uint32_t>& tris = grid == 0 ? indices : g.indices;
+  const int bx = block % blocks.cols, by = block / blocks.cols;
+  const int per_block = B::kQuads / g.stride;
+  const int r0 = by * per_block, r1 = std::min(r0 + per_block, g.quad_rows);
+  if (r0 >= r1) return 0;
+  const int first = part == B::kBottom ? r1 - 1 : r0, last = part == B::kTop ? r0 : r1 - 1;
+  size_t count = 0;
+  for (int r = first; r <= last; ++r) {
+    const size_t run = static_cast<size_t>(r) * blocks.cols + bx;
+    std::uint32_t s = g.run_start[run], e = g.run_start[run + 1];
+    if (part == B::kLeft) e = s + g.run_first_column[run];
+    if (part == B::kRight) s = e - g.run_last_column[run];
+    out->insert(out->end(), tris.begin() + 3 * static_cast<std::ptrdiff_t>(s), tris.begin() + 3 * static_cast<std::ptrdiff_t>(e));
+    count += e - s;
+  }
+  return count;
+}
 
 size_t DepthMesh::valid_vertex_count() const {
   return static_cast<size_t>(std::count(valid.begin(), valid.end(), std::uint8_t{1}));
@@ -243,6 +339,7 @@ absl::Status DepthMeshBuilder::Build(const RgbdFrame& frame, const Eigen::Isomet
                                                    " us has returns but no triangle without a depth jump or hole"));
   }
   BuildCoarser(jump_abs, jump_rel_per_px, mesh);
+  BuildBlocks(mesh);
   return absl::OkStatus();
 }
 

@@ -34,8 +34,8 @@
 // depth-jump tests with the step 2^l times as wide; its colours are the full grid's filtered
 // by a [1 2 1] tent per halving (over the neighbours without a depth jump to the vertex), so
 // a coarse triangle shows the average of what it stands for instead of one sample of it. Only
-// the raster draws them (DepthLayerImage picks the level per view); Embree, the export and
-// the dots keep the full grid.
+// the raster draws them (DepthLayerImage picks one per block of the mesh in the view,
+// DepthMeshBlocks); Embree, the export and the dots keep the full grid.
 #pragma once
 
 #include <array>
@@ -68,6 +68,41 @@ struct DepthMeshLevel {
   size_t triangle_count() const { return indices.size() / 3; }
 };
 
+// The grid cut into blocks of kQuads x kQuads quads of the full grid, so that a view can draw
+// each part of the mesh at the grid its distance allows (DepthLayerImage): a mesh seen at a
+// slant has its near part large in the view and its far part in slivers, and one grid for all
+// of it is either too coarse near or too fine far. Per block: the bounds of its vertices, and
+// per grid its kept triangles, in full-grid vertex indices, and those along each of its four
+// edges. The edge strips are what a coarser neighbour draws over the seam: the two grids'
+// edges along a seam differ (the finer one has vertices between the coarser one's), and a
+// strip of the coarser grid laid over the finer block covers the crack between them; both
+// stand for the same surface, so where both draw the depth test picks either.
+//
+// A grid's triangles stay in its own order (row by row of quads, left to right), so a block's
+// triangles are one run per row of its quads: the build only marks where the runs start.
+struct DepthMeshBlocks {
+  static constexpr int kQuads = 16;  // a multiple of the coarsest grid's stride
+  // A block's triangles in one grid, and those along its top, bottom, left and right edge (one
+  // quad of that grid wide).
+  enum Part { kOwn = 0, kTop, kBottom, kLeft, kRight };
+  struct Grid {
+    int stride = 1;
+    int quad_rows = 0;
+    // The grid's triangles, 3 full-grid vertex indices each (empty for the full grid, whose
+    // own DepthMesh::indices are these).
+    std::vector<std::uint32_t> indices;
+    // Run r * cols + c (row of quads r, block column c): where its triangles start, in
+    // triangles (one more entry: the end), and how many of them at its start (end) lie in the
+    // block's first (last) column of quads.
+    std::vector<std::uint32_t> run_start;
+    std::vector<std::uint8_t> run_first_column, run_last_column;
+  };
+  int cols = 0, rows = 0;  // blocks per row and per column
+  // Per block, upper frame: the box of the valid vertices of its quads (empty: none).
+  std::vector<Eigen::AlignedBox3f> bounds;
+  std::vector<Grid> grids;  // 0: the full one, l: DepthMesh::coarser[l - 1]
+};
+
 struct DepthMesh {
   int cols = 0;  // grid vertices per row
   int rows = 0;
@@ -86,6 +121,7 @@ struct DepthMesh {
   // Every 2nd, 4th, 8th vertex (fewer when the grid is too small to halve).
   static constexpr int kMaxCoarser = 3;
   std::vector<DepthMeshLevel> coarser;
+  DepthMeshBlocks blocks;
 
   std::int64_t capture_us = 0;
   Eigen::Isometry3d upper_from_sensor = Eigen::Isometry3d::Identity();
@@ -95,6 +131,9 @@ struct DepthMesh {
   size_t triangle_count() const { return indices.size() / 3; }
   size_t max_triangle_count() const { return cols > 1 && rows > 1 ? 2u * (cols - 1) * (rows - 1) : 0u; }
   size_t valid_vertex_count() const;
+  // Appends the triangles of `part` of block `block` of `blocks` in grid `grid` (full-grid
+  // vertex indices, 3 each) to `out`; returns how many.
+  size_t AppendBlock(int grid, int block, DepthMeshBlocks::Part part, std::vector<std::uint32_t>* out) const;
 
   // Where the mesh belongs in the upper frame at a later swing angle: the ground does not turn
   // with the upper structure, so a mesh kept across frames must turn back by the swing since.

@@ -457,7 +457,8 @@ void DomeRaster::Draw(const DomeMesh& dome, const VirtualCamera& view, const Eig
 }
 
 void DomeRaster::Draw(const std::vector<Eigen::Vector3f>& positions, const std::vector<std::uint32_t>& indices,
-                      const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh, const FaceRanges* faces) {
+                      const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh, const FaceRanges* faces,
+                      const std::vector<std::uint32_t>* used) {
   const int old_width = width_;
   width_ = view.width;
   height_ = view.height;
@@ -484,12 +485,22 @@ void DomeRaster::Draw(const std::vector<Eigen::Vector3f>& positions, const std::
 
   view_positions_.resize(positions.size());
   projected_.resize(positions.size());
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, positions.size(), 16384), [&](const tbb::blocked_range<size_t>& r) {
-    for (size_t i = r.begin(); i != r.end(); ++i) {
-      view_positions_[i] = view_from_mesh * positions[i];
-      projected_[i] = Project(view_positions_[i]);
-    }
-  });
+  if (used == nullptr) {
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, positions.size(), 16384), [&](const tbb::blocked_range<size_t>& r) {
+      for (size_t i = r.begin(); i != r.end(); ++i) {
+        view_positions_[i] = view_from_mesh * positions[i];
+        projected_[i] = Project(view_positions_[i]);
+      }
+    });
+  } else {
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, used->size(), 16384), [&](const tbb::blocked_range<size_t>& r) {
+      for (size_t k = r.begin(); k != r.end(); ++k) {
+        const std::uint32_t i = (*used)[k];
+        view_positions_[i] = view_from_mesh * positions[i];
+        projected_[i] = Project(view_positions_[i]);
+      }
+    });
+  }
 
   // Set up every triangle (in parallel, per chunk), then sort them into bands of rows.
   const size_t num_triangles = indices.size() / 3;

@@ -38,8 +38,11 @@ class DomeRaster {
   };
   // The same for any mesh: `indices` holds 3 vertex indices per triangle, and the triangle a
   // pixel reports is its place there (index / 3). Without `faces` both faces of all count.
+  // With `used`, only those vertices are projected (the triangles must name no others, and
+  // view_positions() holds no others): a mesh drawn in part projects only that part.
   void Draw(const std::vector<Eigen::Vector3f>& positions, const std::vector<std::uint32_t>& indices,
-            const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh, const FaceRanges* faces = nullptr);
+            const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh, const FaceRanges* faces = nullptr,
+            const std::vector<std::uint32_t>* used = nullptr);
 
   int width() const { return width_; }
   int height() const { return height_; }

@@ -13,6 +13,7 @@
 #include <assimp/scene.h>
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <unistd.h>
 
 #include "scene/mesh_export.h"
@@ -335,6 +336,100 @@ TEST(DepthLayers, AFarViewDrawsACoarserGridOfTheSamePicture) {
     ASSERT_GT(both, 5000);
     RecordProperty("mean_colour_difference", std::to_string(diff / (3.0 * both)));
     EXPECT_LT(diff / (3.0 * both), 1.0);
+  }
+}
+
+// Looking down at 40 degrees from 3 m behind the mesh's middle: the near blocks' triangles
+// are several pixels wide, the far ones' slivers, and the mesh runs past the view's sides
+// (a seventh of its blocks lie wholly outside).
+VirtualCamera SlantedView() {
+  VirtualCamera view;
+  view.projection = Projection::kPinhole;
+  view.width = 640;
+  view.height = 360;
+  view.horizontal_fov_deg = 60.0;
+  view.parent_from_view = LookAt(Eigen::Vector3d(-3.0, 0.0, 2.5), Eigen::Vector3d(0.5, 0.0, 0.0));
+  return view;
+}
+
+// Pixels inside `full`'s picture (the surface opaque over a 9 x 9 neighbourhood: away from the
+// mesh's outline, where a coarser grid's straight edges cut the curve of the full one's) that
+// `blocks` leaves uncovered, and how many are inside.
+std::pair<int, int> Cracks(const DepthLayerImage& blocks, const DepthLayerImage& full) {
+  cv::Mat inside(full.height(), full.width(), CV_8U), covered(full.height(), full.width(), CV_8U);
+  for (int y = 0; y < full.height(); ++y) {
+    for (int x = 0; x < full.width(); ++x) {
+      const size_t p = static_cast<size_t>(y) * full.width() + x;
+      inside.at<std::uint8_t>(y, x) = (full.rgba(p) >> 24) == 255 ? 255 : 0;
+      covered.at<std::uint8_t>(y, x) = (blocks.rgba(p) >> 24) == 255 ? 255 : 0;
+    }
+  }
+  cv::erode(inside, inside, cv::Mat::ones(9, 9, CV_8U));
+  cv::Mat cracks;
+  cv::bitwise_and(inside, ~covered, cracks);
+  return {cv::countNonZero(cracks), cv::countNonZero(inside)};
+}
+
+TEST(DepthLayers, ASlantedViewDrawsEachBlockOnItsOwnGridWithoutCracks) {
+  const VirtualCamera view = SlantedView();
+  DepthLayerStyle style;
+  style.layers = kDepthSurface;
+  DepthLayerStyle full_grid = style;
+  full_grid.shape_grid_max_px = full_grid.colour_grid_max_px = 0.0f;
+  auto draw = [&](const Fixture& f, const DepthLayerStyle& s, DepthLayerImage* image) {
+    image->Draw(f.depth, Eigen::Isometry3f::Identity(), view, view.parent_from_view, s, DepthLayerImage::Method::kRaster);
+    ASSERT_TRUE(image->drawn());
+  };
+  {
+    SCOPED_TRACE("flat");
+    Fixture f = FlatMesh(3000);
+    DepthLayerImage blocks, full;
+    draw(f, style, &blocks);
+    draw(f, full_grid, &full);
+    EXPECT_EQ(blocks.finest_level(), 0);
+    EXPECT_EQ(blocks.level(), 2);
+    EXPECT_EQ(full.level(), 0);
+    const auto [cracks, inside] = Cracks(blocks, full);
+    EXPECT_GT(inside, view.width * view.height / 4);
+    EXPECT_EQ(cracks, 0) << "of " << inside;
+    // The same colours and distances where both draw.
+    double diff = 0.0;
+    int both = 0;
+    for (size_t p = 0; p < static_cast<size_t>(view.width) * view.height; ++p) {
+      const std::uint32_t a = blocks.rgba(p), b = full.rgba(p);
+      if ((a >> 24) != 255 || (b >> 24) != 255) continue;
+      ++both;
+      for (int ch = 0; ch < 3; ++ch) diff += std::abs(static_cast<int>((a >> (8 * ch)) & 0xFF) - static_cast<int>((b >> (8 * ch)) & 0xFF));
+      ASSERT_NEAR(blocks.distance(p), full.distance(p), 0.01f * full.distance(p));
+    }
+    RecordProperty("mean_colour_difference", std::to_string(diff / (3.0 * both)));
+    EXPECT_LT(diff / (3.0 * both), 1.0);
+  }
+  {
+    // Waves 40 depth pixels long and 0.1 m high: between two vertices of a coarser grid the
+    // finer one bends away from the coarser one's straight edge by centimetres, so where a
+    // fine block meets a coarse one the two edges part. The coarser neighbour's strip over the
+    // seam must close that.
+    SCOPED_TRACE("waves");
+    const RgbdSensor sensor;
+    RgbdFrame frame = PlaneFrame(sensor, 3000);
+    for (int y = 0; y < frame.depth_mm.rows; ++y) {
+      for (int x = 0; x < frame.depth_mm.cols; ++x) {
+        frame.depth_mm.at<std::uint16_t>(y, x) =
+            static_cast<std::uint16_t>(3000.0 + 100.0 * std::sin(2.0 * M_PI * x / 40.0) * std::cos(2.0 * M_PI * y / 40.0));
+      }
+    }
+    Fixture f = FlatMesh(3000);
+    auto builder = DepthMeshBuilder::Create(sensor);
+    ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &f.depth.mesh).ok());
+    DepthLayerImage blocks, full;
+    draw(f, style, &blocks);
+    draw(f, full_grid, &full);
+    EXPECT_EQ(blocks.finest_level(), 0);
+    EXPECT_EQ(blocks.level(), 2);
+    const auto [cracks, inside] = Cracks(blocks, full);
+    EXPECT_GT(inside, view.width * view.height / 4);
+    EXPECT_EQ(cracks, 0) << "of " << inside;
   }
 }
 

@@ -2,8 +2,11 @@
 // discontinuities, holes, decimation, bad frames, and the two Embree update modes.
 #include "scene/depth_mesh.h"
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <random>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -301,6 +304,78 @@ TEST(DepthMesh, CoarserGridsFilterTheColoursWithinASurface) {
   }
 }
 
+TEST(DepthMesh, BlocksListEveryGridsTrianglesOnceWithTheirEdges) {
+  const RgbdSensor sensor = SmallSensor();  // 64 x 48 vertices: 4 x 3 blocks of 16 x 16 quads
+  auto builder = DepthMeshBuilder::Create(sensor);
+  ASSERT_TRUE(builder.ok());
+  RgbdFrame frame = PlaneFrame(sensor, 2000);
+  frame.depth_mm.at<std::uint16_t>(10, 20) = 0;    // a hole
+  frame.depth_mm.colRange(40, 64).setTo(2500);     // a step: every grid cut there
+  frame.depth_mm.rowRange(32, 48).setTo(0);        // the last row of blocks without returns
+  DepthMesh mesh;
+  ASSERT_TRUE(builder->Build(frame, kUpperFromSensorDown, Eigen::Isometry3d::Identity(), &mesh).ok());
+  const DepthMeshBlocks& blocks = mesh.blocks;
+  ASSERT_EQ(blocks.cols, 4);
+  ASSERT_EQ(blocks.rows, 3);
+  ASSERT_EQ(blocks.grids.size(), 1 + mesh.coarser.size());
+  using Tri = std::array<std::uint32_t, 3>;
+  for (size_t g = 0; g < blocks.grids.size(); ++g) {
+    SCOPED_TRACE(g);
+    // The grid's own triangles in full-grid vertices.
+    const std::vector<std::uint32_t>& own = g == 0 ? mesh.indices : mesh.coarser[g - 1].indices;
+    std::vector<Tri> expected;
+    for (size_t t = 0; t < own.size(); t += 3) {
+      Tri tri;
+      for (int c = 0; c < 3; ++c) tri[c] = g == 0 ? own[t + c] : mesh.coarser[g - 1].full_vertex[own[t + c]];
+      expected.push_back(tri);
+    }
+    std::vector<Tri> listed;
+    for (int b = 0; b < blocks.cols * blocks.rows; ++b) {
+      const int i0 = 16 * (b % blocks.cols), j0 = 16 * (b / blocks.cols);
+      const int i1 = std::min(i0 + 16, mesh.cols - 1), j1 = std::min(j0 + 16, mesh.rows - 1);
+      std::vector<std::uint32_t> t;
+      const size_t n = mesh.AppendBlock(static_cast<int>(g), b, DepthMeshBlocks::kOwn, &t);
+      ASSERT_EQ(t.size(), 3 * n);
+      // Along each edge: exactly the block's triangles that touch it.
+      size_t along[DepthMeshBlocks::kRight + 1] = {};
+      for (size_t k = 0; k < n; ++k) {
+        const Tri tri{t[3 * k], t[3 * k + 1], t[3 * k + 2]};
+        listed.push_back(tri);
+        int lo_i = mesh.cols, hi_i = -1, lo_j = mesh.rows, hi_j = -1;
+        for (const std::uint32_t v : tri) {
+          const int i = static_cast<int>(v) % mesh.cols, j = static_cast<int>(v) / mesh.cols;
+          ASSERT_TRUE(i >= i0 && i <= i1 && j >= j0 && j <= j1) << "block " << b << " vertex " << v;
+          ASSERT_TRUE(blocks.bounds[static_cast<size_t>(b)].contains(mesh.positions_in_upper[v]));
+          lo_i = std::min(lo_i, i), hi_i = std::max(hi_i, i), lo_j = std::min(lo_j, j), hi_j = std::max(hi_j, j);
+        }
+        along[DepthMeshBlocks::kTop] += lo_j == j0;
+        along[DepthMeshBlocks::kBottom] += hi_j == j1;
+        along[DepthMeshBlocks::kLeft] += lo_i == i0;
+        along[DepthMeshBlocks::kRight] += hi_i == i1;
+      }
+      for (const auto part : {DepthMeshBlocks::kTop, DepthMeshBlocks::kBottom, DepthMeshBlocks::kLeft, DepthMeshBlocks::kRight}) {
+        std::vector<std::uint32_t> strip;
+        const size_t m = mesh.AppendBlock(static_cast<int>(g), b, part, &strip);
+        EXPECT_EQ(m, along[part]) << "block " << b << " part " << part;
+        // Each of them one of the block's own.
+        for (size_t k = 0; k < m; ++k) {
+          bool found = false;
+          for (size_t q = 0; q < n && !found; ++q) found = std::equal(&strip[3 * k], &strip[3 * k + 3], &t[3 * q]);
+          ASSERT_TRUE(found) << "block " << b << " part " << part;
+        }
+      }
+      // The last row of blocks has no returns: no triangle and an empty box.
+      if (j0 >= 32) {
+        EXPECT_EQ(n, 0u);
+        EXPECT_TRUE(blocks.bounds[static_cast<size_t>(b)].isEmpty());
+      }
+    }
+    std::sort(expected.begin(), expected.end());
+    std::sort(listed.begin(), listed.end());
+    EXPECT_EQ(listed, expected);
+  }
+}
+
 TEST(DepthMesh, ReusesItsBuffers) {
   const RgbdSensor sensor = SmallSensor(2);
   auto builder = DepthMeshBuilder::Create(sensor);
@@ -310,12 +385,14 @@ TEST(DepthMesh, ReusesItsBuffers) {
   ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
   const void* positions = mesh.positions_in_upper.data();
   const void* indices = mesh.indices.data();
+  const void* block_indices = mesh.blocks.grids[1].indices.data();
   frame.depth_mm.colRange(0, 10).setTo(0);  // fewer triangles, same buffers
   ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
   frame.depth_mm.setTo(2500);
   ASSERT_TRUE(builder->Build(frame, Eigen::Isometry3d::Identity(), Eigen::Isometry3d::Identity(), &mesh).ok());
   EXPECT_EQ(mesh.positions_in_upper.data(), positions);
   EXPECT_EQ(mesh.indices.data(), indices);
+  EXPECT_EQ(mesh.blocks.grids[1].indices.data(), block_indices);
 }
 
 void ExpectError(const absl::Status& status, absl::StatusCode code, const std::string& needle) {

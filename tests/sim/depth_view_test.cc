@@ -173,10 +173,10 @@ TEST_F(DepthViewTest, EveryPathDrawsTheSameMesh) {
     renderer_->Render(*f.state, view, options, &moving, &cache);  // first frame: rasterised
     renderer_->Render(*f.state, view, options, &held, &cache);    // held: from the view cache
     EXPECT_EQ(cache.depth_layer.level(), 0);
-    // By default the raster draws every 4th vertex here, coloured from every 2nd, which moves
-    // the wireframe's lines by under a pixel: 3.6 % (solid) and 4.5 % (hidden) of the view
-    // differ, where the full grid's paths differ on under 0.5 %. The grids' pictures are
-    // compared in depth_layers_test.
+    // By default the raster draws the mesh's blocks from every 2nd vertex (near) to every 8th
+    // (far), coloured from every 2nd, which moves the wireframe's lines by under a pixel: 3.8 %
+    // (solid) and 4.7 % (hidden) of the view differ, where the full grid's paths differ on
+    // under 0.5 %. The grids' pictures are compared in depth_layers_test.
     {
       scene::RenderOptions coarse = options;
       coarse.depth.shape_grid_max_px = scene::DepthLayerStyle().shape_grid_max_px;
@@ -184,7 +184,8 @@ TEST_F(DepthViewTest, EveryPathDrawsTheSameMesh) {
       cv::Mat coarse_moving;
       scene::ViewCache coarse_cache;
       renderer_->Render(*f.state, view, coarse, &coarse_moving, &coarse_cache);
-      EXPECT_EQ(coarse_cache.depth_layer.level(), 2);
+      EXPECT_EQ(coarse_cache.depth_layer.finest_level(), 1);
+      EXPECT_EQ(coarse_cache.depth_layer.level(), 3);
       EXPECT_EQ(coarse_cache.depth_layer.colour_level(), 1);
       EXPECT_LT(differing(moving, coarse_moving), n / 15);
     }
@@ -217,8 +218,9 @@ TEST_F(DepthViewTest, AMeshWithoutABvhIsDrawnByTheRaster) {
   renderer_->Render(*traced.state, view, options, &live_traced, &cache_a);
   renderer_->Render(*untraced.state, view, options, &live_untraced, &cache_b);
   EXPECT_EQ(cv::norm(live_traced, live_untraced, cv::NORM_INF), 0.0);
-  // Offline: the frame with a BVH is traced, the other rasterised; they differ at edge pixels
-  // only, and both show the mesh.
+  // Offline: the frame with a BVH is traced, the other rasterised; on the full grid (the
+  // trace's) they differ at edge pixels only, and both show the mesh.
+  options.depth.shape_grid_max_px = options.depth.colour_grid_max_px = 0.0f;
   cv::Mat offline_traced, offline_untraced, no_mesh;
   renderer_->Render(*traced.state, view, options, &offline_traced);
   renderer_->Render(*untraced.state, view, options, &offline_untraced);
