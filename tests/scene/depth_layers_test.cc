@@ -95,6 +95,29 @@ Cover Measure(const DepthLayerImage& image) {
   return c;
 }
 
+// Over the pixels opaque in both images: how many, their mean colour difference (levels per
+// channel), and the largest difference of their distances, in metres and relative to b's.
+struct Compared {
+  int both = 0;
+  double mean_colour = 0.0;
+  double distance_m = 0.0, distance_rel = 0.0;
+};
+Compared Compare(const DepthLayerImage& a, const DepthLayerImage& b) {
+  Compared c;
+  double diff = 0.0;
+  for (size_t p = 0; p < static_cast<size_t>(b.width()) * b.height(); ++p) {
+    const std::uint32_t x = a.rgba(p), y = b.rgba(p);
+    if ((x >> 24) != 255 || (y >> 24) != 255) continue;
+    ++c.both;
+    for (int ch = 0; ch < 3; ++ch) diff += std::abs(static_cast<int>((x >> (8 * ch)) & 0xFF) - static_cast<int>((y >> (8 * ch)) & 0xFF));
+    const double d = std::abs(static_cast<double>(a.distance(p)) - b.distance(p));
+    c.distance_m = std::max(c.distance_m, d);
+    c.distance_rel = std::max(c.distance_rel, d / b.distance(p));
+  }
+  c.mean_colour = diff / (3.0 * std::max(1, c.both));
+  return c;
+}
+
 TEST(HeightColour, StopsAndClamping) {
   using C = std::array<std::uint8_t, 3>;
   EXPECT_EQ(HeightColour(-1.0f, 1.0f), (C{0, 0, 255}));
@@ -324,18 +347,11 @@ TEST(DepthLayers, AFarViewDrawsACoarserGridOfTheSamePicture) {
     if (layers != kDepthSurface) continue;
     // The same colours where both draw: the colour image is smooth here, so what a coarser
     // grid filters away is below a level.
-    double diff = 0.0;
-    int both = 0;
-    for (size_t p = 0; p < static_cast<size_t>(oblique.width) * oblique.height; ++p) {
-      const std::uint32_t x = coarse.rgba(p), y = full.rgba(p);
-      if ((x >> 24) != 255 || (y >> 24) != 255) continue;
-      ++both;
-      for (int ch = 0; ch < 3; ++ch) diff += std::abs(static_cast<int>((x >> (8 * ch)) & 0xFF) - static_cast<int>((y >> (8 * ch)) & 0xFF));
-      EXPECT_NEAR(coarse.distance(p), full.distance(p), 0.01f);
-    }
-    ASSERT_GT(both, 5000);
-    RecordProperty("mean_colour_difference", std::to_string(diff / (3.0 * both)));
-    EXPECT_LT(diff / (3.0 * both), 1.0);
+    const Compared c = Compare(coarse, full);
+    ASSERT_GT(c.both, 5000);
+    EXPECT_LT(c.distance_m, 0.01);
+    RecordProperty("mean_colour_difference", std::to_string(c.mean_colour));
+    EXPECT_LT(c.mean_colour, 1.0);
   }
 }
 
@@ -393,17 +409,11 @@ TEST(DepthLayers, ASlantedViewDrawsEachBlockOnItsOwnGridWithoutCracks) {
     EXPECT_GT(inside, view.width * view.height / 4);
     EXPECT_EQ(cracks, 0) << "of " << inside;
     // The same colours and distances where both draw.
-    double diff = 0.0;
-    int both = 0;
-    for (size_t p = 0; p < static_cast<size_t>(view.width) * view.height; ++p) {
-      const std::uint32_t a = blocks.rgba(p), b = full.rgba(p);
-      if ((a >> 24) != 255 || (b >> 24) != 255) continue;
-      ++both;
-      for (int ch = 0; ch < 3; ++ch) diff += std::abs(static_cast<int>((a >> (8 * ch)) & 0xFF) - static_cast<int>((b >> (8 * ch)) & 0xFF));
-      ASSERT_NEAR(blocks.distance(p), full.distance(p), 0.01f * full.distance(p));
-    }
-    RecordProperty("mean_colour_difference", std::to_string(diff / (3.0 * both)));
-    EXPECT_LT(diff / (3.0 * both), 1.0);
+    const Compared c = Compare(blocks, full);
+    EXPECT_GT(c.both, inside);
+    EXPECT_LT(c.distance_rel, 0.01);
+    RecordProperty("mean_colour_difference", std::to_string(c.mean_colour));
+    EXPECT_LT(c.mean_colour, 1.0);
   }
   {
     // Waves 40 depth pixels long and 0.1 m high: between two vertices of a coarser grid the
@@ -459,16 +469,9 @@ TEST(DepthLayers, CoarseTrianglesKeepTheColourGridsDetail) {
   EXPECT_EQ(blended.level(), 2);
   EXPECT_EQ(blended.colour_level(), 2);
   auto mean_difference = [&](const DepthLayerImage& image) {
-    double diff = 0.0;
-    int both = 0;
-    for (size_t p = 0; p < static_cast<size_t>(image.width()) * image.height(); ++p) {
-      const std::uint32_t x = image.rgba(p), y = full.rgba(p);
-      if ((x >> 24) != 255 || (y >> 24) != 255) continue;
-      ++both;
-      for (int ch = 0; ch < 3; ++ch) diff += std::abs(static_cast<int>((x >> (8 * ch)) & 0xFF) - static_cast<int>((y >> (8 * ch)) & 0xFF));
-    }
-    EXPECT_GT(both, 100000);
-    return diff / (3.0 * std::max(1, both));
+    const Compared c = Compare(image, full);
+    EXPECT_GT(c.both, 100000);
+    return c.mean_colour;
   };
   const double kept = mean_difference(coarse), lost = mean_difference(blended);
   RecordProperty("mean_difference_colour_grid", std::to_string(kept));
