@@ -182,6 +182,28 @@ class RasterLease {
   std::unique_ptr<LeasedRaster> raster_;
 };
 
+// A view's projection of points in its frame (x right, y down, z ahead) to pixel positions, as
+// the choice of grids samples the mesh (the raster itself snaps to fixed point).
+struct ViewProjection {
+  explicit ViewProjection(const VirtualCamera& view)
+      : pinhole(view.projection == Projection::kPinhole), focal(pinhole ? static_cast<float>(view.FocalPx()) : 0.0f),
+        inv_mpp(pinhole ? 0.0f : static_cast<float>(1.0 / view.metres_per_pixel)), cx(0.5f * view.width),
+        cy(0.5f * view.height) {}
+  // False for a point behind a pinhole's near plane.
+  bool Project(const Eigen::Vector3f& p, Eigen::Vector2f* px) const {
+    if (!pinhole) {
+      *px = Eigen::Vector2f(p.x() * inv_mpp + cx, p.y() * inv_mpp + cy);
+      return true;
+    }
+    if (p.z() < kNearM) return false;
+    *px = Eigen::Vector2f(focal * p.x() / p.z() + cx, focal * p.y() / p.z() + cy);
+    return true;
+  }
+  static constexpr float kNearM = 1e-3f;
+  bool pinhole;
+  float focal, inv_mpp, cx, cy;
+};
+
 // The grid each block of `mesh` is drawn with in `view` (DepthMeshBlocks), into
 // scratch->block_grid: -1 for a block wholly outside the view, else the coarsest grid, not
 // finer than `min_grid`, whose triangles' sides stay within `max_px` there. A block's side is
@@ -193,12 +215,10 @@ class RasterLease {
 void BlockGrids(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh, int min_grid,
                 float max_px, BlockScratch* scratch) {
   const DepthMeshBlocks& blocks = mesh.blocks;
-  const bool pinhole = view.projection == Projection::kPinhole;
-  const float focal = pinhole ? static_cast<float>(view.FocalPx()) : 0.0f;
-  const float inv_mpp = pinhole ? 0.0f : static_cast<float>(1.0 / view.metres_per_pixel);
+  const ViewProjection proj(view);
+  const bool pinhole = proj.pinhole;
+  const float focal = proj.focal, inv_mpp = proj.inv_mpp, cx = proj.cx, cy = proj.cy;
   const float w = static_cast<float>(view.width), h = static_cast<float>(view.height);
-  const float cx = 0.5f * w, cy = 0.5f * h;
-  constexpr float kNearM = 1e-3f;
   const DepthMeshLevel& sampled = mesh.coarser.back();
   enum : std::uint8_t { kNone = 0, kSeen = 1, kBehind = 2 };
   const size_t nv = sampled.positions_in_upper.size();
@@ -207,16 +227,7 @@ void BlockGrids(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::I
   for (size_t v = 0; v < nv; ++v) {
     std::uint8_t state = kNone;
     if (sampled.valid[v]) {
-      const Eigen::Vector3f p = view_from_mesh * sampled.positions_in_upper[v];
-      if (!pinhole) {
-        scratch->sample_px[v] = Eigen::Vector2f(p.x() * inv_mpp + cx, p.y() * inv_mpp + cy);
-        state = kSeen;
-      } else if (p.z() < kNearM) {
-        state = kBehind;
-      } else {
-        scratch->sample_px[v] = Eigen::Vector2f(focal * p.x() / p.z() + cx, focal * p.y() / p.z() + cy);
-        state = kSeen;
-      }
+      state = proj.Project(view_from_mesh * sampled.positions_in_upper[v], &scratch->sample_px[v]) ? kSeen : kBehind;
     }
     scratch->sample_state[v] = state;
   }
@@ -267,7 +278,7 @@ void BlockGrids(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::I
           out |= (focal * p.x() > (w - cx + 1.0f) * p.z()) ? 2u : 0u;
           out |= (focal * p.y() < -(cy + 1.0f) * p.z()) ? 4u : 0u;
           out |= (focal * p.y() > (h - cy + 1.0f) * p.z()) ? 8u : 0u;
-          out |= p.z() < kNearM ? 16u : 0u;
+          out |= p.z() < ViewProjection::kNearM ? 16u : 0u;
         } else {
           const float u = p.x() * inv_mpp + cx, v = p.y() * inv_mpp + cy;
           out |= (u < -1.0f ? 1u : 0u) | (u > w + 1.0f ? 2u : 0u) | (v < -1.0f ? 4u : 0u) | (v > h + 1.0f ? 8u : 0u);
@@ -417,21 +428,9 @@ void DrawHeightLegend(float range_m, cv::Mat* rgb) {
 
 float DepthGridSidePx(const DepthMesh& mesh, const VirtualCamera& view, const Eigen::Isometry3f& view_from_mesh) {
   if (mesh.cols < 2 || mesh.rows < 2) return -1.0f;
-  const bool pinhole = view.projection == Projection::kPinhole;
-  const float focal = pinhole ? static_cast<float>(view.FocalPx()) : 0.0f;
-  const float inv_mpp = pinhole ? 0.0f : static_cast<float>(1.0 / view.metres_per_pixel);
-  const float cx = 0.5f * view.width, cy = 0.5f * view.height;
-  constexpr float kNearM = 1e-3f;
+  const ViewProjection proj(view);
   auto project = [&](size_t k, Eigen::Vector2f* px) {
-    if (!mesh.valid[k]) return false;
-    const Eigen::Vector3f p = view_from_mesh * mesh.positions_in_upper[k];
-    if (!pinhole) {
-      *px = Eigen::Vector2f(p.x() * inv_mpp + cx, p.y() * inv_mpp + cy);
-      return true;
-    }
-    if (p.z() < kNearM) return false;
-    *px = Eigen::Vector2f(focal * p.x() / p.z() + cx, focal * p.y() / p.z() + cy);
-    return true;
+    return mesh.valid[k] && proj.Project(view_from_mesh * mesh.positions_in_upper[k], px);
   };
   // Every 8th vertex of the full grid each way that lands in the view, with its neighbours 8
   // vertices right, down and along the quads' diagonal: the longest of those sides per step of
