@@ -526,6 +526,8 @@ absl::Status Run(int argc, char** argv) {
   }
 
   // Results.
+  std::uint64_t abandoned = 0;
+  for (const v1::ViewerStats& v : stats.viewers()) abandoned += v.renders_abandoned();
   const double secs = std::max(1e-9, std::chrono::duration<double>(measured_until - measure_from).count());
   std::vector<double> all_latency, all_first_latency;
   std::vector<double> fps;
@@ -589,6 +591,8 @@ absl::Status Run(int argc, char** argv) {
     line("render (per frame)", stats.render());
     line("encode (per frame)", stats.encode());
     std::printf("  ingest / prepare         %.1f / %.1f states/s\n", stats.ingest_fps(), stats.prepare_fps());
+    std::printf("  renders abandoned        %llu (for a newer state, since the viewers connected)\n",
+                static_cast<unsigned long long>(abandoned));
   }
   if (!errors.empty()) std::printf("\n  streams that ended with an error:\n%s", errors.c_str());
 
@@ -608,6 +612,7 @@ absl::Status Run(int argc, char** argv) {
       << ",\n  \"states_skipped\": " << skipped << ",\n  \"stale_frames\": " << stale
       << ",\n  \"wrong_size_frames\": " << wrong_size << ",\n  \"stream_errors\": " << (errors.empty() ? 0 : 1);
     if (have_stats) {
+      j << ",\n  \"renders_abandoned\": " << abandoned;
       j << ",\n  \"stages\": {\n";
       TimingJson(j, "decode", stats.decode());
       j << ",\n";

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cstring>
 #include <tuple>
 
@@ -810,8 +811,8 @@ Eigen::Isometry3d Renderer::UpperFromView(const FrameState& frame, const Virtual
                                          : MachineModel::BaseFromUpper(frame.swing_rad).inverse() * view.parent_from_view;
 }
 
-void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
-                      cv::Mat* rgb, ViewCache* cache) const {
+bool Renderer::Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
+                      cv::Mat* rgb, ViewCache* cache, const std::function<bool(double)>* abandon) const {
   rgb->create(view.height, view.width, CV_8UC3);
   const Eigen::Isometry3d upper_from_view = UpperFromView(frame, view);
   // The depth mesh changes with every RGB-D frame, so it is drawn into every view afresh, before
@@ -873,15 +874,19 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
     }
     draw_depth();
     machine_draw.wait();
-    RenderDirect(frame, upper_from_view, view, options, depth, rgb, nullptr, /*from_texture=*/true, machine_raster);
+    if (abandon != nullptr && (*abandon)(0.0)) return false;
+    if (!RenderDirect(frame, upper_from_view, view, options, depth, rgb, nullptr, /*from_texture=*/true, machine_raster,
+                      abandon)) {
+      return false;
+    }
     finish();
-    return;
+    return true;
   }
   draw_depth();
   if (cache == nullptr) {
     RenderDirect(frame, upper_from_view, view, options, depth, rgb);
     finish();
-    return;
+    return true;
   }
   if (!cached) {
     if (!held) {
@@ -889,7 +894,7 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
       cache->raster_holds_dome = true;
       RenderDirect(frame, upper_from_view, view, options, depth, rgb, &cache->raster);
       finish();
-      return;
+      return true;
     }
     // Held: the previous frames were this view. The cache takes its dome triangles from the
     // raster, which holds them unless the last frame drew the machine into it instead.
@@ -901,6 +906,7 @@ void Renderer::Render(const FrameState& frame, const VirtualCamera& view, const 
   }
   RenderCached(frame, options, depth, cache, rgb);
   finish();
+  return true;
 }
 
 DomeRaster::FaceRanges Renderer::MachineFaces(const FrameState& frame, const VirtualCamera& view,
@@ -1086,10 +1092,10 @@ void Renderer::RasterDomeTile(const DomeRaster& raster, const PixelRays& rays, i
   ProjectTile(out->has_point, out->prims, out->bary_u, out->bary_v, &out->proj);
 }
 
-void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view,
+bool Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view,
                             const VirtualCamera& view, const RenderOptions& options, const DepthLayerImage* depth,
                             cv::Mat* rgb, const DomeRaster* raster, bool from_texture,
-                            const DomeRaster* machine_raster) const {
+                            const DomeRaster* machine_raster, const std::function<bool(double)>* abandon) const {
   const PixelRays rays(view, upper_from_view);
   const DomeTextureFrame* texture = from_texture ? frame.texture[static_cast<int>(options.mode)].get() : nullptr;
   const CameraMask* tri_mask = AllowedCameras(frame, options.mode);
@@ -1426,9 +1432,19 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
       }
     };
     const int blocks_x = (view.width + B - 1) / B, blocks_y = (view.height + B - 1) / B;
+    std::atomic<int> rows_done{0};
+    std::atomic<bool> stopped{false};
     tbb::parallel_for(tbb::blocked_range<int>(0, blocks_y), [&](const tbb::blocked_range<int>& block_rows) {
       Scratch scratch;
       for (int by = block_rows.begin(); by != block_rows.end(); ++by) {
+        if (abandon != nullptr) {
+          if (stopped.load(std::memory_order_relaxed)) return;
+          if ((*abandon)(static_cast<double>(rows_done.load(std::memory_order_relaxed)) / blocks_y)) {
+            stopped.store(true, std::memory_order_relaxed);
+            return;
+          }
+          rows_done.fetch_add(1, std::memory_order_relaxed);
+        }
         for (int bx = 0; bx < blocks_x; ++bx) {
           const int x0 = bx * B, y0 = by * B;
           if (smooth_texture_blocks_ && x0 + B <= view.width && y0 + B <= view.height) {
@@ -1447,7 +1463,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
         }
       }
     });
-    return;
+    return !stopped.load();
   }
   const int tiles_x = (view.width + kTile - 1) / kTile;
   const int tiles_y = (view.height + kTile - 1) / kTile;
@@ -1456,6 +1472,7 @@ void Renderer::RenderDirect(const FrameState& frame, const Eigen::Isometry3d& up
     for (int ty = tile_rows.begin(); ty != tile_rows.end(); ++ty)
       for (int tx = 0; tx < tiles_x; ++tx) shade_tile(tx * kTile, ty * kTile, scratch);
   });
+  return true;
 }
 
 bool Renderer::ShadeSmoothTextureBlock(const FrameState& frame, RenderMode mode, const DomeTextureFrame& texture,

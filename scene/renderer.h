@@ -13,6 +13,7 @@
 #pragma once
 
 #include <array>
+#include <functional>
 #include <memory>
 #include <vector>
 
@@ -185,8 +186,13 @@ class Renderer {
   // frame's dome texture); one held still gets it, in either sampling: from its second frame
   // through the cameras, from its third through the texture.
   // The depth mesh is rasterised with a cache and traced (its Embree scene) without one.
-  void Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
-              cv::Mat* rgb, ViewCache* cache = nullptr) const;
+  //
+  // `abandon`, where given, is asked while a moving view through the dome texture is shaded
+  // (between rows of blocks, from the render's threads) with the share of rows shaded so far;
+  // true stops the render there and Render returns false, its picture unfinished. A server
+  // uses it to drop a frame of an older sensor state once a newer one is ready.
+  bool Render(const FrameState& frame, const VirtualCamera& view, const RenderOptions& options,
+              cv::Mat* rgb, ViewCache* cache = nullptr, const std::function<bool(double)>* abandon = nullptr) const;
 
   const Rig& rig() const { return rig_; }
   const MachineModel& machine() const { return *machine_; }
@@ -219,10 +225,12 @@ class Renderer {
   // `from_texture` from the analytic dome and the frame's texture. With `machine_raster` (the
   // machine drawn into this view) the machine's pixels come from it instead of being traced.
   // `depth` (may be null) is the depth mesh drawn into this view.
-  void RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view, const VirtualCamera& view,
+  // False when `abandon` stopped it (through the texture only).
+  bool RenderDirect(const FrameState& frame, const Eigen::Isometry3d& upper_from_view, const VirtualCamera& view,
                     const RenderOptions& options, const DepthLayerImage* depth, cv::Mat* rgb,
                     const DomeRaster* raster = nullptr, bool from_texture = false,
-                    const DomeRaster* machine_raster = nullptr) const;
+                    const DomeRaster* machine_raster = nullptr,
+                    const std::function<bool(double)>* abandon = nullptr) const;
   // The dome texture's records: every texel's dome point mapped into the cameras.
   void BuildTextureRecords();
   // Blends one tile of the frame's texture for `mode` into `texels`.

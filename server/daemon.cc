@@ -147,7 +147,7 @@ class Daemon::ViewService final : public v1::OperatorView::WithCallbackMethod_St
     auto state = d_->pipeline_->Latest();
     if (!state) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "no sensor data has been prepared yet");
     scene::JpegCodec codec;
-    if (auto s = d_->RenderFrame(*state, *view, nullptr, &codec, frame); !s.ok()) return ToGrpc(s);
+    if (auto s = d_->RenderFrame(*state, *view, nullptr, &codec, frame); !s.ok()) return ToGrpc(s.status());
     frame->set_sequence(1);
     frame->set_sent_unix_us(NowUnixUs());
     return grpc::Status::OK;
@@ -227,8 +227,11 @@ class Daemon::ViewService final : public v1::OperatorView::WithCallbackMethod_St
 };
 
 // Nice value of the viewers' render threads, and of TBB's worker threads once they have
-// helped a render (the pipeline's own threads and the rest of the daemon run at 0).
-constexpr int kRenderNice = 5;
+// helped a render (the pipeline's own threads and the rest of the daemon run at 0). At 15 a
+// state's decoding takes the cores from the renders nearly whole, so that the state is ready
+// sooner; the render it holds up is then one of the older state, which a viewer abandons
+// (AbandonForNewerState) instead of making the newer state's first frame wait for it.
+constexpr int kRenderNice = 15;
 
 // Lowers the priority of every TBB worker that joins the render thread's arena. A worker
 // serves any arena, the pipeline's too, and a thread cannot raise its priority again without
@@ -418,10 +421,24 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
                                         ? state->sequence - rendered_state - 1 : 0;
       v1::Frame frame;
       const auto r0 = std::chrono::steady_clock::now();
-      if (auto s = d_->RenderFrame(*state, *view, &cache, &codec, &frame); !s.ok()) {
+      // Once a newer state is ready, a frame of the state shown last may stop part way.
+      const std::uint64_t rendering = state->sequence, last_shown = rendered_state;
+      const std::function<bool(double)> abandon = [&](double shaded) {
+        return AbandonForNewerState(rendering, last_shown, d_->pipeline_->latest_sequence(), shaded);
+      };
+      auto rendered = d_->RenderFrame(*state, *view, &cache, &codec, &frame, rendering == last_shown ? &abandon : nullptr);
+      if (!rendered.ok()) {
         std::lock_guard<std::mutex> lock(mu_);
-        FinishLocked(ToGrpc(s));
+        FinishLocked(ToGrpc(rendered.status()));
         return;
+      }
+      if (!*rendered) {
+        {
+          std::lock_guard<std::mutex> lock(d_->viewers_mu_);
+          ++d_->viewers_[id_].renders_abandoned;
+        }
+        if (view_changed) requeue();
+        continue;
       }
       const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - r0).count();
       render_ms = render_ms > 0 ? 0.8 * render_ms + 0.2 * ms : ms;
@@ -469,8 +486,9 @@ grpc::ServerBidiReactor<v1::ViewRequest, v1::Frame>* Daemon::ViewService::Stream
 
 // ---------------------------------------------------------------------------------------------
 
-absl::Status Daemon::RenderFrame(const PreparedState& state, const ResolvedView& view, scene::ViewCache* cache,
-                                 scene::JpegCodec* codec, v1::Frame* frame) {
+absl::StatusOr<bool> Daemon::RenderFrame(const PreparedState& state, const ResolvedView& view, scene::ViewCache* cache,
+                                         scene::JpegCodec* codec, v1::Frame* frame,
+                                         const std::function<bool(double)>* abandon) {
   const auto t0 = std::chrono::steady_clock::now();
   cv::Mat rgb;
   // Live or not is a property of the machine's stream when the frame starts, not of how long
@@ -480,7 +498,7 @@ absl::Status Daemon::RenderFrame(const PreparedState& state, const ResolvedView&
   const bool stale = !SensorsLive(now);
   scene::RenderOptions options = view.options;
   options.dome = options_.dome_sampling;
-  renderer_->Render(*state.frame, view.camera, options, &rgb, cache);
+  if (!renderer_->Render(*state.frame, view.camera, options, &rgb, cache, abandon)) return false;
   if (stale) DrawStaleMark(&rgb);
   const auto t1 = std::chrono::steady_clock::now();
   std::vector<std::uint8_t> bytes;
@@ -518,7 +536,7 @@ absl::Status Daemon::RenderFrame(const PreparedState& state, const ResolvedView&
   }
   frame->set_stale(stale);
   *frame->mutable_view() = ViewGeometryToProto(view.camera, state.frame->swing_rad);
-  return absl::OkStatus();
+  return true;
 }
 
 v1::Stats Daemon::Stats() const {
@@ -558,6 +576,7 @@ v1::Stats Daemon::Stats() const {
     FillTiming(info.latency->Summary(), v->mutable_latency());
     v->set_frames_sent(info.frames_sent);
     v->set_frames_skipped(info.frames_skipped);
+    v->set_renders_abandoned(info.renders_abandoned);
   }
   return s;
 }

@@ -92,7 +92,7 @@ class Daemon {
     std::int64_t connected_unix_us = 0;
     int width = 0, height = 0;
     std::uint64_t request_id = 0;
-    std::uint64_t frames_sent = 0, frames_skipped = 0;
+    std::uint64_t frames_sent = 0, frames_skipped = 0, renders_abandoned = 0;
     std::shared_ptr<TimingWindow> latency;  // also gives the frame rate
   };
 
@@ -103,9 +103,11 @@ class Daemon {
   // prepared and the sensors are live, until shutdown.
   void WatchHealth();
 
-  // Renders `view` from `state` into a Frame (everything but sequence and sent time).
-  absl::Status RenderFrame(const PreparedState& state, const ResolvedView& view, scene::ViewCache* cache,
-                           scene::JpegCodec* codec, v1::Frame* frame);
+  // Renders `view` from `state` into a Frame (everything but sequence and sent time). With
+  // `abandon` (Renderer::Render's), false when it stopped the render: no frame then.
+  absl::StatusOr<bool> RenderFrame(const PreparedState& state, const ResolvedView& view, scene::ViewCache* cache,
+                                   scene::JpegCodec* codec, v1::Frame* frame,
+                                   const std::function<bool(double)>* abandon = nullptr);
 
   DaemonOptions options_;
   std::shared_ptr<scene::EmbreeDevice> device_;

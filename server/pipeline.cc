@@ -72,6 +72,10 @@ std::chrono::milliseconds FramePacingWait(std::optional<std::chrono::steady_cloc
   return std::chrono::milliseconds(static_cast<std::int64_t>(std::ceil(wait_ms)));
 }
 
+bool AbandonForNewerState(std::uint64_t rendering, std::uint64_t last_shown, std::uint64_t newest, double shaded_share) {
+  return rendering == last_shown && newest > rendering && shaded_share < kAbandonBeforeShare;
+}
+
 Pipeline::Pipeline(const scene::Renderer& renderer, SensorIngest& ingest, int decode_scale, double stale_after_s,
                    std::shared_ptr<scene::EmbreeDevice> device)
     : renderer_(renderer), decode_scale_(decode_scale), stale_us_(static_cast<std::int64_t>(stale_after_s * 1e6)),
@@ -299,6 +303,7 @@ void Pipeline::Process(const std::shared_ptr<const SensorSnapshot>& snap, std::u
     std::lock_guard<std::mutex> lock(mu_);
     previous = std::move(latest_);
     latest_ = std::move(state);
+    latest_sequence_.store(latest_->sequence, std::memory_order_relaxed);
     busy_ = false;
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - busy_since_).count();
     state_ms_ = state_ms_ > 0 ? 0.9 * state_ms_ + 0.1 * ms : ms;

@@ -77,6 +77,15 @@ class JobThreads {
 std::chrono::milliseconds FramePacingWait(std::optional<std::chrono::steady_clock::time_point> next,
                                           std::chrono::steady_clock::time_point now, double render_ms);
 
+// Whether a viewer's render of state `rendering`, `shaded_share` of it done, should stop
+// because state `newest` is ready: only a render of the state the viewer showed last
+// (`last_shown`; a state's first frame always finishes, so a viewer whose renders outlast
+// the sensor's period still shows every state it takes), and only before kAbandonBeforeShare
+// of it is shaded. Then little work is lost (the renders hardly run while the newer state is
+// decoded), and the newer state's first frame does not wait for the rest of it.
+inline constexpr double kAbandonBeforeShare = 0.3;
+bool AbandonForNewerState(std::uint64_t rendering, std::uint64_t last_shown, std::uint64_t newest, double shaded_share);
+
 class Pipeline {
  public:
   // Camera images are decoded at 1/decode_scale of their size (1, 2 or 4). A camera whose
@@ -107,6 +116,9 @@ class Pipeline {
                                                  const std::atomic<bool>* interrupt = nullptr) const;
   // Makes every WaitNewer look at its interrupt flag again.
   void Wake() const;
+  // The newest state's sequence number (0: none yet), without the lock: a render asks it
+  // while it shades, to drop a frame whose state a newer one has overtaken.
+  std::uint64_t latest_sequence() const { return latest_sequence_.load(std::memory_order_relaxed); }
 
   const TimingWindow& decode_times() const { return decode_; }
   const TimingWindow& prepare_times() const { return prepare_; }
@@ -130,6 +142,7 @@ class Pipeline {
   mutable std::mutex mu_;
   mutable std::condition_variable published_;
   std::shared_ptr<const PreparedState> latest_;
+  std::atomic<std::uint64_t> latest_sequence_{0};
   // Guarded by mu_: whether a snapshot is being made into a state, since when, and the
   // average time from there to its state (exponential, over about the last ten).
   bool busy_ = false;

@@ -92,6 +92,21 @@ TEST(FramePacingWait, WaitsOnlyForAStateDueWithinHalfARender) {
   EXPECT_EQ(FramePacingWait(now + milliseconds(100), now, 400.0), milliseconds(50));
 }
 
+TEST(AbandonForNewerState, StopsOnlyARepeatOfTheLastStateEarlyInItsRender) {
+  // A render of the state shown last, a newer one ready, little shaded: stop.
+  EXPECT_TRUE(AbandonForNewerState(7, 7, 8, 0.0));
+  EXPECT_TRUE(AbandonForNewerState(7, 7, 9, 0.29));
+  // Far enough along: finishing costs the newer state's frame less than the work lost.
+  EXPECT_FALSE(AbandonForNewerState(7, 7, 8, kAbandonBeforeShare));
+  EXPECT_FALSE(AbandonForNewerState(7, 7, 8, 0.9));
+  // Nothing newer yet.
+  EXPECT_FALSE(AbandonForNewerState(7, 7, 7, 0.0));
+  // A state's first frame for this viewer always finishes: with renders longer than the
+  // sensor's period every one of them would otherwise stop, and the viewer show nothing.
+  EXPECT_FALSE(AbandonForNewerState(8, 7, 9, 0.0));
+  EXPECT_FALSE(AbandonForNewerState(1, 0, 2, 0.0));
+}
+
 // A viewer with a view on screen waits in the pipeline for the next state; a new viewpoint
 // sets its flag and wakes it, and the wait must end then, not at the state or its timeout.
 TEST(PipelineWait, AnInterruptEndsTheWaitForTheNextState) {

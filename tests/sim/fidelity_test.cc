@@ -5,7 +5,9 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <functional>
 #include <limits>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -285,6 +287,60 @@ TEST_F(FidelityTest, SmoothTextureBlocksRenderWhatTheTilesRender) {
     EXPECT_LT(mean, 0.05) << preset;      // 0.010 - 0.016 measured
     EXPECT_LT(over_two, 0.003) << preset;  // 0.06 - 0.11 %
   }
+}
+
+TEST_F(FidelityTest, AMovingViewStopsWhereItsAbandonAsks) {
+  // A server drops a frame of an older sensor state once a newer one is ready: Render asks
+  // `abandon` between rows of blocks with the share shaded so far. Never true, the picture is
+  // the one rendered without asking; true from half way, the render ends there unfinished
+  // and says so, having asked with shares from 0 to about a half.
+  auto textured = MakeTexturedRenderer();
+  ASSERT_NE(textured, nullptr);
+  auto frame = PrepareAt(*sim_, *textured, 7.5);
+  ASSERT_TRUE(frame.ok()) << frame.status();
+  auto view = scene::ViewPreset("front-high", 400, 240, 0.05);
+  ASSERT_TRUE(view.ok());
+  scene::RenderOptions options;
+  options.dome = scene::DomeSampling::kTexture;
+  scene::ViewCache cache;  // moving: no two renders of the same pose in a row
+  auto moved = [&](double dx) {
+    scene::VirtualCamera v = *view;
+    v.parent_from_view.translation().x() += dx;
+    return v;
+  };
+  cv::Mat plain, asked, stopped;
+  ASSERT_TRUE(textured->Render(**frame, moved(0.0), options, &plain, &cache));
+  std::mutex mu;
+  std::vector<double> shares;
+  const std::function<bool(double)> never = [&](double share) {
+    std::lock_guard<std::mutex> lock(mu);
+    shares.push_back(share);
+    return false;
+  };
+  scene::ViewCache cache2;
+  ASSERT_TRUE(textured->Render(**frame, moved(0.0), options, &asked, &cache2, &never));
+  cv::Mat diff;
+  cv::absdiff(plain, asked, diff);
+  EXPECT_EQ(cv::countNonZero(diff.reshape(1)), 0);
+  // Once before the shading and once per row of 8 x 8 blocks.
+  EXPECT_EQ(shares.size(), 1u + (240u + 7u) / 8u);
+  EXPECT_EQ(*std::min_element(shares.begin(), shares.end()), 0.0);
+  EXPECT_LT(*std::max_element(shares.begin(), shares.end()), 1.0);
+
+  shares.clear();
+  const std::function<bool(double)> half = [&](double share) {
+    std::lock_guard<std::mutex> lock(mu);
+    shares.push_back(share);
+    return share >= 0.5;
+  };
+  stopped = cv::Mat(plain.size(), plain.type(), cv::Scalar(1, 2, 3));
+  EXPECT_FALSE(textured->Render(**frame, moved(0.0), options, &stopped, &cache2, &half));
+  ASSERT_FALSE(shares.empty());
+  EXPECT_GE(*std::max_element(shares.begin(), shares.end()), 0.5);
+  EXPECT_LT(shares.size(), 1u + (240u + 7u) / 8u);  // it stopped before the last rows
+  // Not every row was shaded: some still hold what the picture held before.
+  cv::absdiff(plain, stopped, diff);
+  EXPECT_GT(cv::countNonZero(diff.reshape(1)), static_cast<int>(plain.total()) / 10);
 }
 
 // A view through the dome texture with one of the renderer's reference switches on (its
