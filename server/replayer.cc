@@ -1,5 +1,6 @@
 #include "server/replayer.h"
 
+#include <algorithm>
 #include <chrono>
 #include <thread>
 
@@ -11,6 +12,10 @@
 #include "server/recording.h"
 
 namespace excaview::server {
+
+std::int64_t ReplayDueUnixUs(std::int64_t now_unix_us, std::int64_t late_us, std::int64_t last_unix_us) {
+  return std::max(now_unix_us - late_us, last_unix_us + 1);
+}
 
 struct Replayer::Impl {
   std::unique_ptr<RecordingReader> reader;
@@ -86,8 +91,7 @@ void Replayer::Run() {
       }
     });
     const auto wall0 = Clock::now();
-    const std::int64_t now0 = std::chrono::duration_cast<std::chrono::microseconds>(
-                                  std::chrono::system_clock::now().time_since_epoch()).count();
+    std::int64_t last_due_unix = 0;
     bool failed = false;
     while (!stop_ && !failed) {
       for (size_t i = 0; i < reader.size() && !stop_; ++i) {
@@ -101,8 +105,12 @@ void Replayer::Run() {
         const std::int64_t t_rec = rec->received_unix_us() - first + loop_offset;  // us since replay start
         const auto due = wall0 + std::chrono::microseconds(static_cast<std::int64_t>(t_rec / options_.speed));
         std::this_thread::sleep_until(due);
+        const std::int64_t now_unix = std::chrono::duration_cast<std::chrono::microseconds>(
+                                          std::chrono::system_clock::now().time_since_epoch()).count();
+        const std::int64_t late_us = std::chrono::duration_cast<std::chrono::microseconds>(Clock::now() - due).count();
+        last_due_unix = ReplayDueUnixUs(now_unix, late_us, last_due_unix);
         v1::SensorFrame frame = std::move(*rec->mutable_frame());
-        const std::int64_t shift = now0 + static_cast<std::int64_t>(t_rec / options_.speed) - (rec->received_unix_us());
+        const std::int64_t shift = last_due_unix - rec->received_unix_us();
         for (v1::CameraImage& image : *frame.mutable_images())
           if (image.capture_unix_us() != 0) image.set_capture_unix_us(image.capture_unix_us() + shift);
         if (frame.has_joints() && frame.joints().capture_unix_us() != 0)

@@ -29,6 +29,14 @@ struct ReplayCounters {
   std::atomic<std::uint64_t> loops{0};
 };
 
+// The unix time a replayed frame's capture times are moved to: when it was due, read off
+// the wall clock as it is sent (`now_unix_us` less `late_us`, how late the steady clock says
+// it is), and never at or before the last frame's (`last_unix_us`: a wall clock stepped
+// back). Read per frame, not once at the start plus the schedule: a VM's wall clock can be
+// slewed by half a percent, which would move a run's capture times by tens of milliseconds
+// against the clock that the latencies are measured with.
+std::int64_t ReplayDueUnixUs(std::int64_t now_unix_us, std::int64_t late_us, std::int64_t last_unix_us);
+
 class Replayer {
  public:
   // Opens the recording (errors name it) and starts streaming on a thread. Capture times are

@@ -1,6 +1,7 @@
 // Recording files: what the writer puts where (checked against the bytes, not only through the
 // reader), and what the reader makes of files that end early, are damaged or are no recording.
 #include "server/recording.h"
+#include "server/replayer.h"
 
 #include <cstring>
 #include <fstream>
@@ -358,4 +359,18 @@ TEST(RecordingTest, WriterInAMissingFolderFails) {
 }
 
 }  // namespace
+// A replayed frame's capture times go to when it was due on the wall clock as it is sent.
+// A wall clock that runs 0.5 % fast (a VM's, while it is corrected) moved the capture
+// latency a run measured by 60 ms when they were the start's wall time plus the schedule.
+TEST(ReplayDueUnixUs, IsTheWallClockNowLessTheLatenessAndKeepsRising) {
+  // 1 ms late: due 1 ms before now.
+  EXPECT_EQ(ReplayDueUnixUs(5'000'000, 1'000, 0), 4'999'000);
+  // On time, after the last frame's.
+  EXPECT_EQ(ReplayDueUnixUs(5'066'667, 0, 4'999'000), 5'066'667);
+  // The wall clock stepped back: just after the last frame's, so that the frame's capture
+  // times still rise (the daemon refuses ones that do not).
+  EXPECT_EQ(ReplayDueUnixUs(4'000'000, 0, 5'066'667), 5'066'668);
+  EXPECT_EQ(ReplayDueUnixUs(5'066'667, 0, 5'066'667), 5'066'668);
+}
+
 }  // namespace excaview::server
