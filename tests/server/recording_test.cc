@@ -359,6 +359,7 @@ TEST(RecordingTest, WriterInAMissingFolderFails) {
 }
 
 }  // namespace
+
 // A replayed frame's capture times go to when it was due on the wall clock as it is sent.
 // A wall clock that runs 0.5 % fast (a VM's, while it is corrected) moved the capture
 // latency a run measured by 60 ms when they were the start's wall time plus the schedule.

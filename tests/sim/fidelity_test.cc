@@ -302,14 +302,11 @@ TEST_F(FidelityTest, AMovingViewStopsWhereItsAbandonAsks) {
   ASSERT_TRUE(view.ok());
   scene::RenderOptions options;
   options.dome = scene::DomeSampling::kTexture;
-  scene::ViewCache cache;  // moving: no two renders of the same pose in a row
-  auto moved = [&](double dx) {
-    scene::VirtualCamera v = *view;
-    v.parent_from_view.translation().x() += dx;
-    return v;
-  };
+  // A view cache renders a pose on the moving path until its third render in a row (then it
+  // is held): each cache here renders the same pose at most twice.
+  scene::ViewCache cache;
   cv::Mat plain, asked, stopped;
-  ASSERT_TRUE(textured->Render(**frame, moved(0.0), options, &plain, &cache));
+  ASSERT_TRUE(textured->Render(**frame, *view, options, &plain, &cache));
   std::mutex mu;
   std::vector<double> shares;
   const std::function<bool(double)> never = [&](double share) {
@@ -318,7 +315,7 @@ TEST_F(FidelityTest, AMovingViewStopsWhereItsAbandonAsks) {
     return false;
   };
   scene::ViewCache cache2;
-  ASSERT_TRUE(textured->Render(**frame, moved(0.0), options, &asked, &cache2, &never));
+  ASSERT_TRUE(textured->Render(**frame, *view, options, &asked, &cache2, &never));
   cv::Mat diff;
   cv::absdiff(plain, asked, diff);
   EXPECT_EQ(cv::countNonZero(diff.reshape(1)), 0);
@@ -334,7 +331,7 @@ TEST_F(FidelityTest, AMovingViewStopsWhereItsAbandonAsks) {
     return share >= 0.5;
   };
   stopped = cv::Mat(plain.size(), plain.type(), cv::Scalar(1, 2, 3));
-  EXPECT_FALSE(textured->Render(**frame, moved(0.0), options, &stopped, &cache2, &half));
+  EXPECT_FALSE(textured->Render(**frame, *view, options, &stopped, &cache2, &half));
   ASSERT_FALSE(shares.empty());
   EXPECT_GE(*std::max_element(shares.begin(), shares.end()), 0.5);
   EXPECT_LT(shares.size(), 1u + (240u + 7u) / 8u);  // it stopped before the last rows
