@@ -588,6 +588,7 @@ absl::Status Run(int argc, char** argv) {
     line("decode (per state)", stats.decode());
     line("occlusion (per state)", stats.occlusion());
     line("depth mesh (per frame)", stats.depth_mesh());
+    line("render wait (per frame)", stats.render_wait());
     line("render (per frame)", stats.render());
     line("encode (per frame)", stats.encode());
     std::printf("  ingest / prepare         %.1f / %.1f states/s\n", stats.ingest_fps(), stats.prepare_fps());
@@ -619,6 +620,8 @@ absl::Status Run(int argc, char** argv) {
       TimingJson(j, "occlusion", stats.occlusion());
       j << ",\n";
       TimingJson(j, "depth_mesh", stats.depth_mesh());
+      j << ",\n";
+      TimingJson(j, "render_wait", stats.render_wait());
       j << ",\n";
       TimingJson(j, "render", stats.render());
       j << ",\n";

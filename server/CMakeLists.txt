@@ -5,6 +5,7 @@ add_library(excaview_server
   log.cc
   pipeline.cc
   recording.cc
+  render_gate.cc
   replayer.cc
   rig_proto.cc
   sensor_ingest.cc

@@ -56,7 +56,7 @@ absl::StatusOr<DaemonOptions> ReadDaemonConfig(const std::filesystem::path& path
   }
   DaemonOptions options;
   if (root.IsNull()) return options;
-  if (auto s = CheckKeys(path, root, {"listen", "rig", "record", "limits", "stale_after_s", "decode_scale", "dome_sampling", "frame_pacing"}, "the config"); !s.ok()) return s;
+  if (auto s = CheckKeys(path, root, {"listen", "rig", "record", "limits", "stale_after_s", "decode_scale", "dome_sampling", "frame_pacing", "renders_at_once"}, "the config"); !s.ok()) return s;
   const std::filesystem::path dir = path.parent_path();
   std::string rig, record;
   if (auto s = Get(path, root, "listen", &options.listen); !s.ok()) return s;
@@ -68,6 +68,11 @@ absl::StatusOr<DaemonOptions> ReadDaemonConfig(const std::filesystem::path& path
     return absl::InvalidArgumentError(absl::StrCat(Where(path, root["decode_scale"]), ": decode_scale must be 1, 2 or 4"));
   }
   if (auto s = Get(path, root, "frame_pacing", &options.frame_pacing); !s.ok()) return s;
+  if (auto s = Get(path, root, "renders_at_once", &options.renders_at_once); !s.ok()) return s;
+  if (options.renders_at_once < 1 || options.renders_at_once > kMaxRendersAtOnce) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(Where(path, root["renders_at_once"]), ": renders_at_once must be 1 to ", kMaxRendersAtOnce));
+  }
   std::string sampling;
   if (auto s = Get(path, root, "dome_sampling", &sampling); !s.ok()) return s;
   if (!sampling.empty()) {

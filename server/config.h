@@ -14,6 +14,7 @@
 //   decode_scale: 1                 # decode camera JPEGs at 1/1, 1/2 or 1/4 size
 //   dome_sampling: texture          # texture (shared per frame) or cameras (exact, per view)
 //   frame_pacing: true              # wait for a sensor state due within half a render
+//   renders_at_once: 1              # viewers' renders side by side; the rest wait their turn
 #pragma once
 
 #include <filesystem>

@@ -147,7 +147,9 @@ class Daemon::ViewService final : public v1::OperatorView::WithCallbackMethod_St
     auto state = d_->pipeline_->Latest();
     if (!state) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "no sensor data has been prepared yet");
     scene::JpegCodec codec;
-    if (auto s = d_->RenderFrame(*state, *view, nullptr, &codec, frame); !s.ok()) return ToGrpc(s.status());
+    RenderGate::Pass pass = d_->render_gate_->Enter();
+    if (auto newer = d_->pipeline_->Latest(); newer && newer->sequence > state->sequence) state = std::move(newer);
+    if (auto s = d_->RenderFrame(*state, *view, nullptr, &codec, frame, nullptr, &pass); !s.ok()) return ToGrpc(s.status());
     frame->set_sequence(1);
     frame->set_sent_unix_us(NowUnixUs());
     return grpc::Status::OK;
@@ -417,6 +419,13 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
         d_->pipeline_->WaitNewer(0, std::chrono::milliseconds(50), &wake_);
         continue;
       }
+      // One render at a time (render_gate_): a state picked before the wait may have been
+      // overtaken during it.
+      const auto w0 = std::chrono::steady_clock::now();
+      RenderGate::Pass pass = d_->render_gate_->Enter();
+      d_->render_wait_times_.Add(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - w0).count());
+      if (d_->stopping_) continue;  // the loop's top ends the stream, without a last render
+      if (auto newer = d_->pipeline_->Latest(); newer && newer->sequence > state->sequence) state = std::move(newer);
       const std::uint64_t skipped = rendered_state != 0 && state->sequence > rendered_state + 1
                                         ? state->sequence - rendered_state - 1 : 0;
       v1::Frame frame;
@@ -426,7 +435,7 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
       const std::function<bool(double)> abandon = [&](double shaded) {
         return AbandonForNewerState(rendering, last_shown, d_->pipeline_->latest_sequence(), shaded);
       };
-      auto rendered = d_->RenderFrame(*state, *view, &cache, &codec, &frame, rendering == last_shown ? &abandon : nullptr);
+      auto rendered = d_->RenderFrame(*state, *view, &cache, &codec, &frame, rendering == last_shown ? &abandon : nullptr, &pass);
       if (!rendered.ok()) {
         std::lock_guard<std::mutex> lock(mu_);
         FinishLocked(ToGrpc(rendered.status()));
@@ -488,7 +497,7 @@ grpc::ServerBidiReactor<v1::ViewRequest, v1::Frame>* Daemon::ViewService::Stream
 
 absl::StatusOr<bool> Daemon::RenderFrame(const PreparedState& state, const ResolvedView& view, scene::ViewCache* cache,
                                          scene::JpegCodec* codec, v1::Frame* frame,
-                                         const std::function<bool(double)>* abandon) {
+                                         const std::function<bool(double)>* abandon, RenderGate::Pass* pass) {
   const auto t0 = std::chrono::steady_clock::now();
   cv::Mat rgb;
   // Live or not is a property of the machine's stream when the frame starts, not of how long
@@ -498,7 +507,9 @@ absl::StatusOr<bool> Daemon::RenderFrame(const PreparedState& state, const Resol
   const bool stale = !SensorsLive(now);
   scene::RenderOptions options = view.options;
   options.dome = options_.dome_sampling;
-  if (!renderer_->Render(*state.frame, view.camera, options, &rgb, cache, abandon)) return false;
+  const bool rendered = renderer_->Render(*state.frame, view.camera, options, &rgb, cache, abandon);
+  if (pass != nullptr) pass->Leave();
+  if (!rendered) return false;
   if (stale) DrawStaleMark(&rgb);
   const auto t1 = std::chrono::steady_clock::now();
   std::vector<std::uint8_t> bytes;
@@ -548,6 +559,7 @@ v1::Stats Daemon::Stats() const {
   FillTiming(pipeline_->prepare_times().Summary(), s.mutable_occlusion());
   FillTiming(render_times_.Summary(), s.mutable_render());
   FillTiming(encode_times_.Summary(), s.mutable_encode());
+  FillTiming(render_wait_times_.Summary(), s.mutable_render_wait());
   FillTiming(pipeline_->depth_mesh_times().Summary(), s.mutable_depth_mesh());
   s.set_depth_stream_count(static_cast<std::uint32_t>(depth_streams_.load()));
   s.set_machine_connected(ingest_->connected());
@@ -582,9 +594,14 @@ v1::Stats Daemon::Stats() const {
 }
 
 absl::StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
+  if (options.renders_at_once < 1 || options.renders_at_once > kMaxRendersAtOnce) {
+    return absl::InvalidArgumentError(absl::StrCat("renders_at_once must be 1 to ", kMaxRendersAtOnce, ", got ",
+                                                   options.renders_at_once));
+  }
   std::unique_ptr<Daemon> d(new Daemon());
   d->options_ = options;
   d->started_unix_us_ = NowUnixUs();
+  d->render_gate_ = std::make_unique<RenderGate>(options.renders_at_once);
   auto rig = scene::ReadRig(options.rig_path);
   if (!rig.ok()) return rig.status();
   auto device = scene::EmbreeDevice::Create();

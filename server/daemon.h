@@ -25,6 +25,7 @@
 #include "scene/renderer.h"
 #include "server/pipeline.h"
 #include "server/recording.h"
+#include "server/render_gate.h"
 #include "server/rig_proto.h"
 #include "server/sensor_ingest.h"
 #include "server/stats.h"
@@ -57,7 +58,11 @@ struct DaemonOptions {
   // of a lone viewer's frame rate (docs/PERFORMANCE.md). Off: every viewer renders as fast as
   // it can.
   bool frame_pacing = true;
+  // Viewers' renders that run at once (RenderGate); the others wait their turn and then
+  // render the newest state. Each render uses every core, so more than one only shares them.
+  int renders_at_once = 1;
 };
+inline constexpr int kMaxRendersAtOnce = 64;
 
 class Daemon {
  public:
@@ -104,10 +109,13 @@ class Daemon {
   void WatchHealth();
 
   // Renders `view` from `state` into a Frame (everything but sequence and sent time). With
-  // `abandon` (Renderer::Render's), false when it stopped the render: no frame then.
+  // `abandon` (Renderer::Render's), false when it stopped the render: no frame then. `pass`
+  // (the caller's turn at render_gate_, if it has one) is given back once the picture is
+  // rendered: the encode needs no turn.
   absl::StatusOr<bool> RenderFrame(const PreparedState& state, const ResolvedView& view, scene::ViewCache* cache,
                                    scene::JpegCodec* codec, v1::Frame* frame,
-                                   const std::function<bool(double)>* abandon = nullptr);
+                                   const std::function<bool(double)>* abandon = nullptr,
+                                   RenderGate::Pass* pass = nullptr);
 
   DaemonOptions options_;
   std::shared_ptr<scene::EmbreeDevice> device_;
@@ -130,7 +138,8 @@ class Daemon {
   std::mutex record_mu_;
   std::unique_ptr<RecordingWriter> recorder_;
 
-  TimingWindow ingest_times_, render_times_, encode_times_;
+  std::unique_ptr<RenderGate> render_gate_;
+  TimingWindow ingest_times_, render_times_, encode_times_, render_wait_times_;
   mutable std::mutex viewers_mu_;
   std::map<std::uint64_t, ViewerInfo> viewers_;
   std::uint64_t next_viewer_id_ = 1;

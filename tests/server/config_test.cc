@@ -35,6 +35,7 @@ void ExpectDocumentedDefaults(const DaemonOptions& o, bool limits_too) {
   EXPECT_EQ(o.decode_scale, 1);
   EXPECT_EQ(o.dome_sampling, scene::DomeSampling::kTexture);
   EXPECT_TRUE(o.frame_pacing);
+  EXPECT_EQ(o.renders_at_once, 1);
   if (!limits_too) return;
   EXPECT_EQ(o.max_viewers, 16);
   EXPECT_EQ(o.view_limits.max_width, 4096);
@@ -54,6 +55,7 @@ TEST(DaemonConfig, EveryKeyIsReadAndPathsAreRelativeToTheFile) {
                                     "decode_scale: 2\n"
                                     "dome_sampling: cameras\n"
                                     "frame_pacing: false\n"
+                                    "renders_at_once: 3\n"
                                     "limits:\n"
                                     "  max_viewers: 3\n"
                                     "  max_width: 1920\n"
@@ -72,6 +74,7 @@ TEST(DaemonConfig, EveryKeyIsReadAndPathsAreRelativeToTheFile) {
   EXPECT_EQ(o->decode_scale, 2);
   EXPECT_EQ(o->dome_sampling, scene::DomeSampling::kCameras);
   EXPECT_FALSE(o->frame_pacing);
+  EXPECT_EQ(o->renders_at_once, 3);
   EXPECT_EQ(o->max_viewers, 3);
   EXPECT_EQ(o->view_limits.max_width, 1920);
   EXPECT_EQ(o->view_limits.max_height, 1080);
@@ -119,6 +122,22 @@ TEST(DaemonConfig, OmittedKeysTakeTheDocumentedDefaults) {
   EXPECT_EQ(o->max_message_bytes, 64ll << 20);
   EXPECT_EQ(o->max_image_bytes, 16ll << 20);
   ExpectDocumentedDefaults(*o, /*limits_too=*/false);
+}
+
+TEST(DaemonConfig, RendersAtOnceOutsideItsRangeIsAnErrorNamingTheLine) {
+  const fs::path dir = TestDir();
+  for (const char* bad : {"0", "-2", "65", "two"}) {
+    const fs::path config = WriteFile(dir / "gate.yaml", std::string("listen: 127.0.0.1:7000\nrenders_at_once: ") + bad + "\n");
+    auto o = ReadDaemonConfig(config);
+    ASSERT_FALSE(o.ok()) << bad;
+    EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument) << bad;
+    const std::string message(o.status().message());
+    EXPECT_NE(message.find("gate.yaml:2"), std::string::npos) << message;
+    EXPECT_NE(message.find("renders_at_once"), std::string::npos) << message;
+  }
+  auto o = ReadDaemonConfig(WriteFile(dir / "gate.yaml", "renders_at_once: 64\n"));
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->renders_at_once, 64);
 }
 
 }  // namespace

@@ -257,6 +257,10 @@ TEST_F(DaemonTest, TwoViewersGetDifferentFramesThatMatchTheOfflineRenderer) {
   // Sequences never skip within a stream.
   auto frames = top.frames();
   for (size_t i = 1; i < frames.size(); ++i) EXPECT_EQ(frames[i].sequence(), frames[i - 1].sequence() + 1);
+  // Each frame waited its turn (renders_at_once), and the wait is reported beside the render.
+  const v1::Stats stats = daemon_->Stats();
+  EXPECT_GT(stats.render_wait().count(), 0u);
+  EXPECT_GT(stats.render().count(), 0u);
 
   // The same frame offline: the replay's sensor frame k is recording frame (k - 1) mod N.
   auto reader = *RecordingReader::Open(MakeRecording());
