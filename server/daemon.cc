@@ -52,6 +52,12 @@ void DrawStaleMark(cv::Mat* rgb) {
   cv::putText(*rgb, "STALE", origin, cv::FONT_HERSHEY_SIMPLEX, scale, cv::Scalar(255, 255, 255), thickness, cv::LINE_AA);
 }
 
+// The pipeline's newest state in place of `state` where it is newer: a render that waited for
+// its turn (RenderGate) draws what is newest when it starts, not what was when it asked.
+void TakeNewerState(const Pipeline& pipeline, std::shared_ptr<const PreparedState>* state) {
+  if (auto newer = pipeline.Latest(); newer && newer->sequence > (*state)->sequence) *state = std::move(newer);
+}
+
 // The health service's entry that follows whether there is live sensor data.
 constexpr char kOperatorViewService[] = "excaview.v1.OperatorView";
 
@@ -148,7 +154,7 @@ class Daemon::ViewService final : public v1::OperatorView::WithCallbackMethod_St
     if (!state) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "no sensor data has been prepared yet");
     scene::JpegCodec codec;
     RenderGate::Pass pass = d_->render_gate_->Enter();
-    if (auto newer = d_->pipeline_->Latest(); newer && newer->sequence > state->sequence) state = std::move(newer);
+    TakeNewerState(*d_->pipeline_, &state);
     if (auto s = d_->RenderFrame(*state, *view, nullptr, &codec, frame, nullptr, &pass); !s.ok()) return ToGrpc(s.status());
     frame->set_sequence(1);
     frame->set_sent_unix_us(NowUnixUs());
@@ -419,13 +425,12 @@ class Daemon::ViewReactor final : public grpc::ServerBidiReactor<v1::ViewRequest
         d_->pipeline_->WaitNewer(0, std::chrono::milliseconds(50), &wake_);
         continue;
       }
-      // One render at a time (render_gate_): a state picked before the wait may have been
-      // overtaken during it.
+      // renders_at_once renders at a time (render_gate_).
       const auto w0 = std::chrono::steady_clock::now();
       RenderGate::Pass pass = d_->render_gate_->Enter();
       d_->render_wait_times_.Add(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - w0).count());
       if (d_->stopping_) continue;  // the loop's top ends the stream, without a last render
-      if (auto newer = d_->pipeline_->Latest(); newer && newer->sequence > state->sequence) state = std::move(newer);
+      TakeNewerState(*d_->pipeline_, &state);
       const std::uint64_t skipped = rendered_state != 0 && state->sequence > rendered_state + 1
                                         ? state->sequence - rendered_state - 1 : 0;
       v1::Frame frame;
