@@ -39,6 +39,8 @@ assert 0 < j["capture_latency_p50_ms"] <= j["capture_latency_p99_ms"] < 60000, j
 assert 20 < j["peak_rss_mb"] < 4096, j
 assert j["frames"] >= 2 and j["wrong_size_frames"] == 0 and j["stream_errors"] == 0, j
 assert j["stages"]["render"]["count"] >= 2, j
+# Each frame's wait for its turn (renders_at_once) is timed too.
+assert j["stages"]["render_wait"]["count"] >= 2 and j["stages"]["render_wait"]["p50_ms"] >= 0, j
 PY
 
 if [ "$failures" -eq 0 ]; then echo "bench CLI: all checks passed"; else exit 1; fi
